@@ -1,0 +1,378 @@
+"""The paper benchmark: every variant on the nominal and fault scenarios, paired seeds.
+
+For each scenario the truth is generated once per seed and every variant reads the same
+trajectory rows (same noise, same faults). The Monte-Carlo seeds give the summary statistics;
+the display seed gives the figures (paper Figs. 2-5). Results go to ``benchmark.out_dir``:
+``summary.md``, ``summary.csv``, ``summary.json``, ``per_seed.csv``, ``claims.json`` and the
+figures, each file written atomically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from raukf_gym.atomic import write_csv_atomic, write_json_atomic, write_text_atomic
+from raukf_gym.config import ExperimentConfig, dump_config
+from raukf_gym.filter import kernel as K
+from raukf_gym.filter.batch import VARIANT_LABELS, BatchFilter
+from raukf_gym.metrics import episode_metrics, nees_band_fraction
+from raukf_gym.sim.scenario import ScenarioConfig
+from raukf_gym.sim.trajectory import Trajectory, generate_batch
+
+#: record columns kept for the figures of the display seed
+DISPLAY_COLUMNS = {
+    "err_deg": K.REC_ERR,
+    "roll_deg": K.REC_RPY,
+    "pitch_deg": K.REC_RPY + 1,
+    "yaw_deg": K.REC_RPY + 2,
+    "mag_bias_err_x_nT": K.REC_MB_ERR,
+    "mag_bias_err_y_nT": K.REC_MB_ERR + 1,
+    "mag_bias_err_z_nT": K.REC_MB_ERR + 2,
+    "q_q_x": K.REC_QDIAG,
+    "q_q_y": K.REC_QDIAG + 1,
+    "q_q_z": K.REC_QDIAG + 2,
+    "nis": K.REC_NIS,
+    "fault": K.REC_FAULT,
+}
+
+
+@dataclass
+class ScenarioResult:
+    name: str
+    scenario: ScenarioConfig
+    t_s: np.ndarray
+    per_seed: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # variant -> metric -> (S,)
+    display: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # variant -> column -> (N,)
+    nees_band: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    fault_windows: list[tuple[float, float]] = field(default_factory=list)
+
+
+@dataclass
+class BenchmarkResult:
+    cfg: ExperimentConfig
+    seeds: list[int]
+    display_seed: int
+    scenarios: dict[str, ScenarioResult]
+    timings_s: dict[str, float]
+    claims: list[dict]
+    command: str
+
+
+def scenario_for(cfg: ExperimentConfig, name: str) -> ScenarioConfig:
+    return dataclasses.replace(cfg.scenario, faults=cfg.benchmark.scenarios[name].faults)
+
+
+def run_filters(cfg: ExperimentConfig, sc: ScenarioConfig, traj: Trajectory, variant: str, record: bool = True):
+    """One variant on every trajectory row; returns (BatchFilter, RunOutput)."""
+    bf = BatchFilter(traj.n_traj, cfg.filter, sc.dt_s)
+    bf.reset(slice(None), traj.q_BI_est0, variant, traj_idx=np.arange(traj.n_traj), scenario=sc)
+    out = bf.run(traj, sc.n_steps, record=record)
+    return bf, out
+
+
+def summarize(values: np.ndarray) -> dict[str, float]:
+    v = np.asarray(values, dtype=float)
+    finite = v[np.isfinite(v)]
+    out = {"n": int(v.size), "n_finite": int(finite.size)}
+    if finite.size:
+        out.update(
+            mean=float(finite.mean()),
+            std=float(finite.std(ddof=1)) if finite.size > 1 else 0.0,
+            min=float(finite.min()),
+            max=float(finite.max()),
+            median=float(np.median(finite)),
+        )
+    else:
+        out.update(mean=float("nan"), std=float("nan"), min=float("nan"), max=float("nan"), median=float("nan"))
+    out["n_inf"] = int(np.sum(np.isinf(v)))
+    return out
+
+
+def run_benchmark(cfg: ExperimentConfig, progress: bool = True, command: str = "") -> BenchmarkResult:
+    """Run the whole campaign of ``cfg.benchmark`` (no files written; see :func:`write_results`)."""
+    from tqdm.auto import tqdm
+
+    b = cfg.benchmark
+    mc_seeds = [b.base_seed + i for i in range(b.seeds)]
+    all_seeds = [b.display_seed] + [s for s in mc_seeds if s != b.display_seed]
+    mc_rows = np.array([all_seeds.index(s) for s in mc_seeds])
+    timings: dict[str, float] = {}
+    results: dict[str, ScenarioResult] = {}
+    total = len(b.scenarios) * (1 + len(b.variants))
+    bar = tqdm(total=total, desc="benchmark", disable=not progress, unit="job")
+    for name in b.scenarios:
+        sc = scenario_for(cfg, name)
+        bar.set_postfix_str(f"{name}: truth x{len(all_seeds)}")
+        t0 = time.perf_counter()
+        traj = generate_batch(sc, all_seeds)
+        timings[f"truth_{name}"] = time.perf_counter() - t0
+        bar.update()
+        t_rec = traj.t_s[0, 1:]
+        fw = [(f.t_start_s, f.t_start_s + f.duration_s) for f in sc.faults]
+        res = ScenarioResult(name=name, scenario=sc, t_s=t_rec, fault_windows=fw)
+        ss = (t_rec >= b.metrics.steady_state_s[0]) & (t_rec < b.metrics.steady_state_s[1])
+        for v in b.variants:
+            bar.set_postfix_str(f"{name}: {v}")
+            t0 = time.perf_counter()
+            bf, out = run_filters(cfg, sc, traj, v)
+            timings[f"filter_{name}_{v}"] = time.perf_counter() - t0
+            rec = out.rec
+            m = episode_metrics(rec[mc_rows], t_rec, b.metrics, fw, bf.counters[mc_rows], bf.diverged[mc_rows])
+            res.per_seed[v] = m
+            res.display[v] = {k: rec[0, :, c].copy() for k, c in DISPLAY_COLUMNS.items()}
+            res.nees_band[v] = nees_band_fraction(rec[mc_rows][:, :, K.REC_NEES], ss)
+            del rec, out
+            bar.update()
+        results[name] = res
+    bar.close()
+    result = BenchmarkResult(
+        cfg=cfg, seeds=mc_seeds, display_seed=b.display_seed, scenarios=results, timings_s=timings, claims=[], command=command
+    )
+    result.claims = evaluate_claims(result)
+    return result
+
+
+def _mean(res: BenchmarkResult, scen: str, variant: str, metric: str) -> float:
+    s = res.scenarios.get(scen)
+    if s is None or variant not in s.per_seed:
+        return float("nan")
+    v = np.asarray(s.per_seed[variant][metric], dtype=float)
+    return float(np.mean(v))  # inf (never) stays inf
+
+
+def evaluate_claims(res: BenchmarkResult) -> list[dict]:
+    """The paper's claims (spec section 6, issue thresholds), each with its measured numbers."""
+    claims: list[dict] = []
+
+    def add(cid: str, text: str, passed: bool | None, measured: str) -> None:
+        claims.append({"id": cid, "claim": text, "passed": passed, "measured": measured})
+
+    u_ss = _mean(res, "nominal", "ukf", "ss_rmse_deg")
+    r_ss = _mean(res, "nominal", "raukf", "ss_rmse_deg")
+    add(
+        "nominal_rmse",
+        "nominal: RAUKF steady-state attitude RMSE <= 0.5 x UKF's",
+        bool(r_ss <= 0.5 * u_ss) if np.isfinite(u_ss + r_ss) else None,
+        f"RAUKF {r_ss:.4f} deg, UKF {u_ss:.4f} deg, ratio {r_ss / u_ss:.3f}",
+    )
+    s = res.scenarios.get("nominal")
+    if s is not None and "raukf" in s.per_seed:
+        q0 = res.cfg.filter.initial_q.q_q_rad2
+        qa = np.array([np.mean(s.per_seed["raukf"][f"converged_q_q_{a}"]) for a in "xyz"])
+        ratio = q0 / qa
+        add(
+            "q_adapted",
+            "nominal: adapted attitude block of Q (median over the last 10000 s) differs from the initial one by > 100x",
+            bool(np.all((ratio > 100) | (ratio < 0.01))),
+            f"initial {q0:.3g} rad^2, adapted {', '.join(f'{x:.3g}' for x in qa)} rad^2 (x, y, z), factor {', '.join(f'{x:.3g}' for x in ratio)}",
+        )
+    u_mb = _mean(res, "nominal", "ukf", "mag_bias_rms_z_nT")
+    r_mb = _mean(res, "nominal", "raukf", "mag_bias_rms_z_nT")
+    add(
+        "nominal_mag_bias_z",
+        "nominal: RAUKF z magnetometer-bias error below the UKF's (Fig. 3)",
+        bool(r_mb < u_mb) if np.isfinite(u_mb + r_mb) else None,
+        f"RMS RAUKF {r_mb:.2f} nT, UKF {u_mb:.2f} nT",
+    )
+    u_fw = _mean(res, "fault", "ukf", "fault_window_max_deg")
+    r_fw = _mean(res, "fault", "raukf", "fault_window_max_deg")
+    add(
+        "fault_max",
+        "fault: UKF fault-window maximum error >= 3 x RAUKF's",
+        bool(u_fw >= 3 * r_fw) if np.isfinite(u_fw + r_fw) else None,
+        f"UKF {u_fw:.3f} deg, RAUKF {r_fw:.4f} deg, ratio {u_fw / r_fw:.1f}",
+    )
+    s = res.scenarios.get("fault")
+    if s is not None and "ukf" in s.per_seed:
+        rc = np.asarray(s.per_seed["ukf"]["reconvergence_s"], dtype=float)
+        never = int(np.sum(np.isinf(rc)))
+        finite = rc[np.isfinite(rc)]
+        after = s.t_s[-1] - max(e for _, e in s.fault_windows)
+        add(
+            "ukf_reconvergence",
+            "fault: the UKF needs >= 300 s after the fault to get back under 0.1 deg",
+            bool(np.all(rc >= 300)),
+            f"never within {after:.0f} s on {never}/{rc.size} seeds"
+            + (f"; others {finite.min():.0f}-{finite.max():.0f} s" if finite.size else ""),
+        )
+    r_ss_f = _mean(res, "fault", "raukf", "ss_rmse_deg")
+    lim = max(0.1, 2 * r_ss_f)
+    add(
+        "raukf_fault_max",
+        "fault: RAUKF fault-window maximum < max(0.1 deg, 2 x its own steady-state RMSE)",
+        bool(r_fw < lim) if np.isfinite(r_fw + lim) else None,
+        f"RAUKF max {r_fw:.4f} deg, limit {lim:.4f} deg (steady-state RMSE {r_ss_f:.4f} deg)",
+    )
+    u_x = _mean(res, "fault", "ukf", "mag_bias_fault_window_max_x_nT")
+    r_x = _mean(res, "fault", "raukf", "mag_bias_fault_window_max_x_nT")
+    add(
+        "fault_mag_bias_x",
+        "fault: the UKF's x magnetometer-bias estimate absorbs the fault, the RAUKF's stays good (Fig. 5)",
+        bool(u_x > 10 * r_x) if np.isfinite(u_x + r_x) else None,
+        f"max |x bias error| in 30000-31500 s: UKF {u_x:.0f} nT, RAUKF {r_x:.1f} nT",
+    )
+    return claims
+
+
+# ---------------------------------------------------------------------------------------------
+# output
+# ---------------------------------------------------------------------------------------------
+
+SUMMARY_METRICS = [
+    ("ss_rmse_deg", "steady-state RMSE [deg]", "{:.4f}"),
+    ("fault_window_max_deg", "fault-window max [deg]", "{:.3f}"),
+    ("reconvergence_s", "reconvergence [s]", "{:.0f}"),
+    ("mag_bias_rms_x_nT", "mag bias RMS x [nT]", "{:.1f}"),
+    ("mag_bias_rms_z_nT", "mag bias RMS z [nT]", "{:.1f}"),
+    ("mag_bias_fault_window_max_x_nT", "max x mag bias err, fault window [nT]", "{:.0f}"),
+    ("gyro_bias_rms_x_deg_h", "gyro bias RMS x [deg/h]", "{:.3f}"),
+    ("nees_mean", "attitude NEES (mean, 3 dof)", "{:.2f}"),
+    ("nis_mean", "NIS (mean, 3 dof)", "{:.2f}"),
+    ("detection_delay_s", "detection delay [s]", "{:.1f}"),
+    ("detection_rate", "fault samples flagged", "{:.3f}"),
+    ("false_alarm_rate", "false-alarm rate", "{:.4f}"),
+    ("converged_q_q_x", "converged Q_q x [rad^2]", "{:.3g}"),
+    ("converged_q_gb_x", "converged Q_gb x [(rad/s)^2]", "{:.3g}"),
+    ("converged_q_mb_x", "converged Q_mb x [nT^2]", "{:.3g}"),
+    ("q_floor_share", "share of Q diagonal updates floored", "{:.3f}"),
+    ("q_cross_bound_share", "share of Q cross terms clipped", "{:.3f}"),
+    ("diverged", "diverged (share of seeds)", "{:.2f}"),
+]
+
+
+def _fmt_cell(values: np.ndarray, fmt: str) -> str:
+    v = np.asarray(values, dtype=float)
+    if v.size and np.all(np.isnan(v)):
+        return "-"
+    n_inf = int(np.sum(np.isinf(v)))
+    finite = v[np.isfinite(v)]
+    if n_inf == v.size:
+        return "never"
+    cell = fmt.format(finite.mean())
+    if finite.size > 1:
+        cell += " ± " + fmt.format(finite.std(ddof=1))
+    if n_inf:
+        cell += f" (never: {n_inf}/{v.size})"
+    return cell
+
+
+def summary_rows(res: BenchmarkResult) -> list[dict]:
+    rows = []
+    for scen, s in res.scenarios.items():
+        for v, m in s.per_seed.items():
+            for metric, vals in m.items():
+                row = {"scenario": scen, "variant": v, "metric": metric}
+                row.update(summarize(vals))
+                rows.append(row)
+    return rows
+
+
+def summary_markdown(res: BenchmarkResult) -> str:
+    b = res.cfg.benchmark
+    lines = [
+        "# Paper benchmark: UKF, AUKF, RUKF, RAUKF and the oracle UKF",
+        "",
+        f"Made by `{res.command or 'raukf-gym benchmark'}` on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+        f"Python {platform.python_version()}, {platform.machine()}.",
+        f"Monte-Carlo seeds {res.seeds[0]}..{res.seeds[-1]} ({len(res.seeds)}, paired: every variant sees the same "
+        f"noise and faults); figures from seed {res.display_seed}. Values: mean ± standard deviation over seeds.",
+        f"Windows: steady state {b.metrics.steady_state_s[0]:.0f}-{b.metrics.steady_state_s[1]:.0f} s, "
+        f"fault window {b.metrics.fault_window_s[0]:.0f}-{b.metrics.fault_window_s[1]:.0f} s, reconvergence under "
+        f"{b.metrics.reconvergence_deg} deg held {b.metrics.reconvergence_hold_s:.0f} s, converged Q = median over the last "
+        f"{b.metrics.q_median_last_s:.0f} s. 'never' = not within the run.",
+        "",
+        "## Claims (spec section 6)",
+        "",
+        "| claim | result | measured |",
+        "|---|---|---|",
+    ]
+    for c in res.claims:
+        mark = {True: "PASS", False: "FAIL", None: "n/a"}[c["passed"]]
+        lines.append(f"| {c['claim']} | {mark} | {c['measured']} |")
+    for scen, s in res.scenarios.items():
+        lines += ["", f"## Scenario `{scen}`", ""]
+        if s.scenario.faults:
+            for f in s.scenario.faults:
+                lines.append(
+                    f"Fault: {f.kind} on {f.axis}, size {f.size:g}, {f.t_start_s:.0f}-{f.t_start_s + f.duration_s:.0f} s."
+                )
+        else:
+            lines.append("No faults.")
+        lines.append("")
+        variants = list(s.per_seed)
+        lines.append("| metric | " + " | ".join(VARIANT_LABELS[v] for v in variants) + " |")
+        lines.append("|---|" + "---|" * len(variants))
+        for key, label, fmt in SUMMARY_METRICS:
+            if key in ("reconvergence_s", "detection_delay_s", "detection_rate") and not s.scenario.faults:
+                continue
+            cells = [_fmt_cell(s.per_seed[v][key], fmt) for v in variants]
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        band = " | ".join(f"{s.nees_band[v][0]:.2f}" for v in variants)
+        lo, hi = next(iter(s.nees_band.values()))[1:]
+        lines.append(f"| steady-state steps with the seed-averaged NEES in [{lo:.2f}, {hi:.2f}] | {band} |")
+    lines += ["", "## Timing", ""]
+    for k, v in res.timings_s.items():
+        lines.append(f"- {k}: {v:.2f} s")
+    lines += ["", "## Configuration", "", "```yaml", dump_config(res.cfg).rstrip(), "```", ""]
+    return "\n".join(lines)
+
+
+def write_results(res: BenchmarkResult, out_dir: str | None = None, figures: bool = True) -> list[str]:
+    """Write every result file of the campaign (each atomically). Returns the paths written."""
+    out_dir = out_dir or res.cfg.benchmark.out_dir
+    os.makedirs(out_dir, exist_ok=True)
+    paths = []
+    rows = summary_rows(res)
+    p = os.path.join(out_dir, "summary.csv")
+    write_csv_atomic(p, rows)
+    paths.append(p)
+    per_seed = []
+    for scen, s in res.scenarios.items():
+        for v, m in s.per_seed.items():
+            for i, seed in enumerate(res.seeds):
+                row = {"scenario": scen, "variant": v, "seed": seed}
+                row.update({k: float(np.asarray(val)[i]) for k, val in m.items()})
+                per_seed.append(row)
+    p = os.path.join(out_dir, "per_seed.csv")
+    write_csv_atomic(p, per_seed)
+    paths.append(p)
+    summary = {
+        "command": res.command,
+        "seeds": res.seeds,
+        "display_seed": res.display_seed,
+        "claims": res.claims,
+        "timings_s": res.timings_s,
+        "results": {
+            scen: {
+                v: {metric: summarize(vals) for metric, vals in m.items()}
+                | {"nees_band_fraction": s.nees_band[v][0]}
+                for v, m in s.per_seed.items()
+            }
+            for scen, s in res.scenarios.items()
+        },
+    }
+    p = os.path.join(out_dir, "summary.json")
+    write_json_atomic(p, summary)
+    paths.append(p)
+    p = os.path.join(out_dir, "claims.json")
+    write_json_atomic(p, res.claims)
+    paths.append(p)
+    p = os.path.join(out_dir, "summary.md")
+    write_text_atomic(p, summary_markdown(res))
+    paths.append(p)
+    if figures:
+        from raukf_gym.plots import benchmark_figures
+
+        paths += benchmark_figures(res, out_dir)
+    return paths
+
+
+def command_line() -> str:
+    return " ".join(["raukf-gym"] + sys.argv[1:]) if sys.argv and sys.argv[0].endswith("raukf-gym") else " ".join(sys.argv)

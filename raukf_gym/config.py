@@ -1,0 +1,110 @@
+"""Top-level configuration files: scenario + filter + benchmark, loaded from YAML and validated.
+
+``load_config(path)`` reads a YAML file, checks every key and value (an unknown key or an
+out-of-range value raises :class:`ConfigError` naming the dotted key and the allowed range) and
+returns a frozen :class:`ExperimentConfig`. Nothing runs before the whole file is valid.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import yaml
+
+from raukf_gym.filter.batch import VARIANTS
+from raukf_gym.filter.config import FilterConfig
+from raukf_gym.metrics import MetricWindows
+from raukf_gym.sim.faults import FaultConfig
+from raukf_gym.sim.scenario import ScenarioConfig
+from raukf_gym.validation import ConfigError, from_mapping, param, set_path, to_mapping
+
+PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
+REPO_DIR = os.path.dirname(PACKAGE_DIR)
+DEFAULT_CONFIG = os.path.join(REPO_DIR, "configs", "paper.yaml")
+
+
+@dataclass(frozen=True)
+class BenchScenario:
+    """A named benchmark scenario: the base scenario with these faults."""
+
+    faults: tuple[FaultConfig, ...] = param(default_factory=tuple, doc="fault list (empty = nominal)")
+
+
+def _default_bench_scenarios() -> dict[str, BenchScenario]:
+    return {"nominal": BenchScenario(), "fault": BenchScenario(faults=(FaultConfig(),))}
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """Paired Monte-Carlo campaign of the paper benchmark."""
+
+    seeds: int = param(20, lo=1, hi=100000, doc="Monte-Carlo seeds (base_seed, base_seed + 1, ...)")
+    base_seed: int = param(1, lo=0, hi=2**31 - 1, doc="first Monte-Carlo seed")
+    display_seed: int = param(0, lo=0, hi=2**31 - 1, doc="seed of the figures (not among the Monte-Carlo seeds by default)")
+    variants: tuple[str, ...] = param(("ukf", "aukf", "rukf", "raukf", "oracle"), choices=tuple(VARIANTS), doc="filters to run")
+    scenarios: dict[str, BenchScenario] = param(default_factory=_default_bench_scenarios, doc="named scenarios")
+    metrics: MetricWindows = param(default_factory=MetricWindows)
+    out_dir: str = param("results/benchmark", doc="output folder (relative to the working directory)")
+
+    def check(self, where: str) -> None:
+        if not self.variants:
+            raise ConfigError(f"{where}.variants must name at least one variant of {sorted(VARIANTS)}")
+        if not self.scenarios:
+            raise ConfigError(f"{where}.scenarios must hold at least one scenario")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    scenario: ScenarioConfig = param(default_factory=ScenarioConfig)
+    filter: FilterConfig = param(default_factory=FilterConfig)
+    benchmark: BenchmarkConfig = param(default_factory=BenchmarkConfig)
+
+    def check(self, where: str) -> None:
+        for name, s in self.benchmark.scenarios.items():
+            for i, f in enumerate(s.faults):
+                if f.t_start_s >= self.scenario.duration_s:
+                    raise ConfigError(
+                        f"benchmark.scenarios.{name}.faults[{i}].t_start_s = {f.t_start_s} is out of range: "
+                        f"allowed 0 <= t_start_s < scenario.duration_s = {self.scenario.duration_s}"
+                    )
+
+
+def read_yaml(path: str) -> Mapping[str, Any]:
+    try:
+        with open(path) as fh:
+            data = yaml.safe_load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path!r} not found") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {path!r} is not valid YAML: {exc}") from None
+    return {} if data is None else data
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``'filter.gamma=0.1'`` -> ``('filter.gamma', 0.1)`` (the value is read as YAML)."""
+    if "=" not in text:
+        raise ConfigError(f"override {text!r} must look like key.path=value")
+    key, value = text.split("=", 1)
+    return key.strip(), yaml.safe_load(value)
+
+
+def load_config(path: str | None = None, overrides: list[str] | None = None) -> ExperimentConfig:
+    """Load and validate an experiment config (default ``configs/paper.yaml``).
+
+    ``overrides``: ``key.path=value`` strings applied to the file's contents before validation.
+    """
+    path = path or DEFAULT_CONFIG
+    data = read_yaml(path)
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"config file {path!r} must hold a mapping at the top level")
+    data = dict(data)
+    for o in overrides or []:
+        k, v = parse_override(o)
+        set_path(data, k, v)
+    return from_mapping(ExperimentConfig, data)
+
+
+def dump_config(cfg: Any) -> str:
+    return yaml.safe_dump(to_mapping(cfg), sort_keys=False)

@@ -1,0 +1,211 @@
+"""Python shell over the compiled kernel: B filters, their state and their settings.
+
+:class:`BatchFilter` owns the state arrays (leading batch axis ``B``) and the per-filter settings;
+:meth:`BatchFilter.run` advances all of them by ``n_steps`` samples in one compiled call. The
+settings (variant flags, gamma, fault threshold, mu) can be changed between calls; the
+environment changes them every decision interval. A single filter is a batch of one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from raukf_gym.filter import kernel as K
+from raukf_gym.filter.config import FilterConfig, analytic_q
+from raukf_gym.sim.scenario import ScenarioConfig
+from raukf_gym.sim.trajectory import Trajectory
+
+#: variant name -> (Q-adaptation, R-adaptation). 'oracle' is the UKF with the analytic Q.
+VARIANTS: dict[str, tuple[bool, bool]] = {
+    "ukf": (False, False),
+    "aukf": (True, False),
+    "rukf": (False, True),
+    "raukf": (True, True),
+    "oracle": (False, False),
+}
+VARIANT_LABELS = {
+    "ukf": "UKF",
+    "aukf": "AUKF (Q only)",
+    "rukf": "RUKF (R only)",
+    "raukf": "RAUKF",
+    "oracle": "UKF, analytic Q (oracle)",
+}
+
+
+@dataclass
+class RunOutput:
+    """What one :meth:`BatchFilter.run` call returns.
+
+    stats: (B, N_STATS) per-call statistics (``kernel.ST_*``); rec: (B, n_steps, N_REC) per-step
+    records (``kernel.REC_*``) or None; steps: (B,) samples each filter advanced.
+    """
+
+    stats: np.ndarray
+    rec: np.ndarray | None
+    steps: np.ndarray
+
+
+class BatchFilter:
+    """``B`` USQUE/RAUKF filters advanced together.
+
+    State (read-only from outside, shapes with batch axis B): ``q_hat (B, 4)``, ``beta (B, 3)``
+    [rad/s], ``bm (B, 3)`` [nT], ``P (B, 9, 9)``, ``Q (B, 9, 9)``, ``step (B,)`` next sample,
+    ``diverged (B,)``, ``counters (B, kernel.N_COUNTERS)``.
+    Settings (per filter): ``q_adapt``, ``r_adapt``, ``gamma``, ``chi2_threshold``, ``mu``,
+    ``traj_idx`` (row of the trajectory the filter reads).
+    """
+
+    def __init__(self, n_filters: int, cfg: FilterConfig, dt_s: float):
+        if n_filters < 1:
+            raise ValueError(f"n_filters = {n_filters} must be >= 1")
+        self.cfg = cfg
+        self.dt_s = float(dt_s)
+        B = int(n_filters)
+        self.n = B
+        self.q_hat = np.zeros((B, 4))
+        self.q_hat[:, 3] = 1.0
+        self.beta = np.zeros((B, 3))
+        self.bm = np.zeros((B, 3))
+        self.P = np.tile(cfg.initial_P(), (B, 1, 1))
+        self.Q = np.tile(cfg.initial_q.matrix(), (B, 1, 1))
+        self.R = np.tile(cfg.R(), (B, 1, 1))
+        self.innov_buf = np.zeros((B, cfg.mu_max, 3))
+        self.innov_count = np.zeros(B, dtype=np.int64)
+        self.step = np.zeros(B, dtype=np.int64)
+        self.diverged = np.zeros(B, dtype=np.bool_)
+        self.counters = np.zeros((B, K.N_COUNTERS), dtype=np.int64)
+        self.traj_idx = np.arange(B, dtype=np.int64)
+        self.q_adapt = np.zeros(B, dtype=np.bool_)
+        self.r_adapt = np.zeros(B, dtype=np.bool_)
+        self.gamma = np.full(B, cfg.gamma)
+        self.chi2_threshold = np.full(B, cfg.chi2_threshold)
+        self.mu = np.full(B, cfg.mu, dtype=np.int64)
+        self.q_floor = cfg.q_floor.array()
+        self._empty4 = np.zeros((0, 1, 4))
+        self._empty3 = np.zeros((0, 1, 3))
+        self._empty_bm = np.zeros((0, 3))
+
+    # ------------------------------------------------------------------ set-up
+    def reset(
+        self,
+        idx: Sequence[int] | np.ndarray | slice,
+        q_est0: np.ndarray,
+        variants: Sequence[str] | str = "raukf",
+        traj_idx: Sequence[int] | np.ndarray | None = None,
+        scenario: ScenarioConfig | None = None,
+    ) -> None:
+        """(Re)start filters ``idx`` from ``q_est0 (len(idx), 4)`` and the configured P0, Q0.
+
+        ``variants``: one name or one per filter (:data:`VARIANTS`). The oracle needs ``scenario``
+        (it is given the true gyro noise). Settings go back to the config's gamma, alpha, mu.
+        """
+        ids = np.arange(self.n)[idx]
+        m = len(ids)
+        if isinstance(variants, str):
+            variants = [variants] * m
+        if len(variants) != m:
+            raise ValueError(f"{len(variants)} variants for {m} filters")
+        cfg = self.cfg
+        self.q_hat[ids] = np.asarray(q_est0, dtype=float).reshape(m, 4)
+        self.beta[ids] = 0.0
+        self.bm[ids] = 0.0
+        self.P[ids] = cfg.initial_P()
+        self.innov_buf[ids] = 0.0
+        self.innov_count[ids] = 0
+        self.step[ids] = 0
+        self.diverged[ids] = False
+        self.counters[ids] = 0
+        self.gamma[ids] = cfg.gamma
+        self.chi2_threshold[ids] = cfg.chi2_threshold
+        self.mu[ids] = cfg.mu
+        if traj_idx is not None:
+            self.traj_idx[ids] = np.asarray(traj_idx, dtype=np.int64)
+        q0 = cfg.initial_q.matrix()
+        for j, v in zip(ids, variants):
+            if v not in VARIANTS:
+                raise ValueError(f"unknown variant {v!r}; allowed: {sorted(VARIANTS)}")
+            self.q_adapt[j], self.r_adapt[j] = VARIANTS[v]
+            if v == "oracle":
+                if scenario is None:
+                    raise ValueError("the oracle variant needs the scenario (true gyro noise)")
+                g = scenario.gyro
+                self.Q[j] = analytic_q(g.sigma_v_rad_s05, g.sigma_u_rad_s15, self.dt_s, cfg.oracle_q_mb_nT2)
+            else:
+                self.Q[j] = q0
+
+    def set_params(
+        self,
+        idx: Sequence[int] | np.ndarray | slice = slice(None),
+        *,
+        gamma: np.ndarray | float | None = None,
+        chi2_threshold: np.ndarray | float | None = None,
+        mu: np.ndarray | int | None = None,
+    ) -> None:
+        """Change the adaptation settings of filters ``idx`` (takes effect on the next step)."""
+        if gamma is not None:
+            g = np.broadcast_to(np.asarray(gamma, dtype=float), self.gamma[idx].shape)
+            if not np.all((g > 0) & (g <= 1)):
+                raise ValueError(f"gamma must lie in (0, 1], got {g}")
+            self.gamma[idx] = g
+        if chi2_threshold is not None:
+            c = np.broadcast_to(np.asarray(chi2_threshold, dtype=float), self.chi2_threshold[idx].shape)
+            if not np.all(c > 0):
+                raise ValueError(f"chi2_threshold must be > 0, got {c}")
+            self.chi2_threshold[idx] = c
+        if mu is not None:
+            u = np.broadcast_to(np.asarray(mu, dtype=np.int64), self.mu[idx].shape)
+            if not np.all((u >= 1) & (u <= self.cfg.mu_max)):
+                raise ValueError(f"mu must lie in [1, mu_max = {self.cfg.mu_max}], got {u}")
+            self.mu[idx] = u
+
+    # ------------------------------------------------------------------ run
+    def run(self, traj: Trajectory, n_steps: int, record: bool = False, truth: bool = True) -> RunOutput:
+        """Advance every filter by up to ``n_steps`` samples of its trajectory row (one compiled call).
+
+        ``truth=False`` hides the truth from the kernel (flight-like; error stats stay zero/NaN).
+        """
+        if np.any(self.traj_idx >= traj.n_traj) or np.any(self.traj_idx < 0):
+            raise ValueError(f"traj_idx out of range for {traj.n_traj} trajectories")
+        n_steps = int(n_steps)
+        stats = np.empty((self.n, K.N_STATS))
+        rec = np.empty((self.n, n_steps if record else 0, K.N_REC))
+        before = self.step.copy()
+        if truth:
+            qt, bt, bmt = traj.q_BI_true, traj.gyro_bias_true_rad_s, traj.mag_bias_true_nT
+        else:
+            qt, bt, bmt = self._empty4, self._empty3, self._empty_bm
+        K.run_batch(
+            self.q_hat,
+            self.beta,
+            self.bm,
+            self.P,
+            self.Q,
+            self.innov_buf,
+            self.innov_count,
+            self.step,
+            self.diverged,
+            self.counters,
+            self.traj_idx,
+            self.q_adapt,
+            self.r_adapt,
+            self.gamma,
+            self.chi2_threshold,
+            self.mu,
+            self.R,
+            float(self.cfg.sigma_point_lambda),
+            self.dt_s,
+            self.q_floor,
+            traj.gyro_rad_s,
+            traj.mag_nT,
+            traj.b_ref_filter_I_nT,
+            qt,
+            bt,
+            bmt,
+            n_steps,
+            stats,
+            rec,
+        )
+        return RunOutput(stats=stats, rec=rec if record else None, steps=self.step - before)

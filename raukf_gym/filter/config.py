@@ -1,0 +1,126 @@
+"""Filter configuration: initial covariance, initial Q, adaptation settings, guards."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from raukf_gym.validation import ConfigError, param
+
+DEG = np.pi / 180.0
+DEG_H = DEG / 3600.0
+N_MEAS = 3
+
+
+@functools.lru_cache(maxsize=256)
+def chi2_threshold_from_alpha(alpha: float, dof: int = N_MEAS) -> float:
+    """Fault-test threshold ``chi2.ppf(1 - alpha, dof)`` (paper eq. 10)."""
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(1.0 - alpha, dof))
+
+
+@dataclass(frozen=True)
+class InitialCovarianceConfig:
+    """Initial P = diag(sigma^2) per block (paper silent; sized to the initial errors)."""
+
+    attitude_deg: float = param(30.0, lo=0.0, lo_open=True, hi=180.0, doc="[deg] 1-sigma per axis")
+    gyro_bias_deg_h: float = param(1.0, lo=0.0, lo_open=True, hi=1e5, doc="[deg/h] 1-sigma per axis")
+    mag_bias_nT: float = param(5000.0, lo=0.0, lo_open=True, hi=1e6, doc="[nT] 1-sigma per axis")
+
+
+@dataclass(frozen=True)
+class ProcessNoiseConfig:
+    """Initial Q (the UKF's fixed Q and the adaptive filters' start), structure of paper eq. 4.
+
+    The paper prints Q_q = 1e-3, Q_qgb = -1.5e-?, Q_gb = 1e-10, Q_mb = 1e-? without units. Spec
+    section 5: read in degree units, Q_q = 1e-3 deg^2, Q_qgb = -1.5e-7 deg^2/s,
+    Q_gb = 1e-10 (deg/s)^2, Q_mb = 1 nT^2 (taken literally in rad^2 the UKF diverges).
+    """
+
+    q_q_rad2: float = param(1e-3 * DEG**2, lo=0.0, lo_open=True, hi=10.0, doc="[rad^2] attitude")
+    q_qgb_rad2_s: float = param(-1.5e-7 * DEG**2, lo=-1.0, hi=1.0, doc="[rad^2/s] attitude/gyro-bias cross")
+    q_gb_rad2_s2: float = param(1e-10 * DEG**2, lo=0.0, lo_open=True, hi=1.0, doc="[(rad/s)^2] gyro bias")
+    q_mb_nT2: float = param(1.0, lo=0.0, lo_open=True, hi=1e10, doc="[nT^2] magnetometer bias")
+
+    def check(self, where: str) -> None:
+        bound = np.sqrt(self.q_q_rad2 * self.q_gb_rad2_s2)
+        if abs(self.q_qgb_rad2_s) > bound:
+            raise ConfigError(
+                f"{where}.q_qgb_rad2_s = {self.q_qgb_rad2_s:g} is out of range: allowed "
+                f"|q_qgb_rad2_s| <= sqrt(q_q_rad2 q_gb_rad2_s2) = {bound:g} (Q must be PSD)"
+            )
+
+    def matrix(self) -> np.ndarray:
+        Q = np.zeros((9, 9))
+        for i in range(3):
+            Q[i, i] = self.q_q_rad2
+            Q[3 + i, 3 + i] = self.q_gb_rad2_s2
+            Q[6 + i, 6 + i] = self.q_mb_nT2
+            Q[i, 3 + i] = Q[3 + i, i] = self.q_qgb_rad2_s
+        return Q
+
+
+@dataclass(frozen=True)
+class QFloorConfig:
+    """Floors of the adapted diagonal Q entries (spec section 2: keep Q PSD).
+
+    Chosen three decades under the analytic (oracle) values of the paper's gyro, and 1e-6 nT^2
+    for the constant magnetometer bias (whose true process noise is zero).
+    """
+
+    q_q_rad2: float = param(1e-16, lo=0.0, lo_open=True, hi=1.0, doc="[rad^2]")
+    q_gb_rad2_s2: float = param(1e-22, lo=0.0, lo_open=True, hi=1.0, doc="[(rad/s)^2]")
+    q_mb_nT2: float = param(1e-6, lo=0.0, lo_open=True, hi=1e6, doc="[nT^2]")
+
+    def array(self) -> np.ndarray:
+        return np.array([self.q_q_rad2, self.q_gb_rad2_s2, self.q_mb_nT2])
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """USQUE/RAUKF settings. gamma, alpha and mu are the paper's free parameters."""
+
+    sigma_point_lambda: float = param(1.0, lo=0.0, lo_open=True, hi=100.0, doc="sigma-point spread lambda (n + lambda > 0)")
+    measurement_sigma_nT: float = param(300.0, lo=0.0, lo_open=True, hi=1e5, doc="[nT] the filter's R = sigma^2 I")
+    initial_covariance: InitialCovarianceConfig = param(default_factory=InitialCovarianceConfig)
+    initial_q: ProcessNoiseConfig = param(default_factory=ProcessNoiseConfig)
+    q_floor: QFloorConfig = param(default_factory=QFloorConfig)
+    # Not readable in the paper; spec section 5 defaults (gamma = 0.1 was tried first: too noisy).
+    gamma: float = param(0.01, lo=0.0, lo_open=True, hi=1.0, doc="Q-adaptation low-pass factor (eq. 1)")
+    alpha: float = param(0.01, lo=0.0, lo_open=True, hi=1.0, hi_open=True, doc="fault-test significance (eq. 10)")
+    mu: int = param(15, lo=1, hi=10000, doc="R-adaptation moving-window length (eq. 5)")
+    mu_max: int = param(64, lo=1, hi=10000, doc="innovation buffer size: the largest mu allowed at run time")
+    oracle_q_mb_nT2: float = param(1e-6, lo=0.0, lo_open=True, hi=1e6, doc="[nT^2] the oracle's tiny Q_mb")
+
+    def check(self, where: str) -> None:
+        if self.mu > self.mu_max:
+            raise ConfigError(f"{where}.mu = {self.mu} is out of range: allowed 1 <= mu <= mu_max = {self.mu_max}")
+
+    @property
+    def chi2_threshold(self) -> float:
+        return chi2_threshold_from_alpha(self.alpha)
+
+    def initial_P(self) -> np.ndarray:
+        c = self.initial_covariance
+        d = np.repeat([(c.attitude_deg * DEG) ** 2, (c.gyro_bias_deg_h * DEG_H) ** 2, c.mag_bias_nT**2], 3)
+        return np.diag(d)
+
+    def R(self) -> np.ndarray:
+        return np.eye(3) * self.measurement_sigma_nT**2
+
+
+def analytic_q(sigma_v: float, sigma_u: float, dt: float, q_mb_nT2: float) -> np.ndarray:
+    """USQUE's analytic process noise (Crassidis & Markley 2003), the oracle's Q.
+
+    Qbar = (dt/2) [[(sigma_v^2 - sigma_u^2 dt^2 / 6) I, 0], [0, sigma_u^2 I]], plus q_mb_nT2 I for
+    the magnetometer bias. It is added both to P before the sigma points and to P-, as USQUE does.
+    """
+    Q = np.zeros((9, 9))
+    for i in range(3):
+        Q[i, i] = 0.5 * dt * (sigma_v**2 - sigma_u**2 * dt**2 / 6.0)
+        Q[3 + i, 3 + i] = 0.5 * dt * sigma_u**2
+        Q[6 + i, 6 + i] = q_mb_nT2
+    return Q

@@ -1,0 +1,589 @@
+"""Compiled batch kernel: USQUE with magnetometer bias, Q-adaptation and R-adaptation.
+
+One call advances ``B`` filters by up to ``n_steps`` samples each, with no Python work per step.
+Each filter reads its own trajectory row (``traj_idx``) from its own position (``step``), so
+filters that share a trajectory share memory, and filters at different points of their episodes
+(vector-env autoreset) can be advanced together.
+
+Error state (n = 9): ``x = [dp (3) rad, beta (3) rad/s, b_m (3) nT]``; ``dp`` is the GRP
+(a = 1, f = 4) of the attitude error, reset to zero after each update.
+
+Step k (spec section 1, Crassidis & Markley 2003), using the gyro reading over [t_k, t_k+1] and
+the magnetometer reading at t_k+1:
+
+1. ``L = chol((n + lambda)(P + Q))``; sigma points ``chi_0 = x_hat``, ``chi_{i, i+n} = x_hat +- L e_i``.
+2. ``q_i = dq(dp_i) (x) q_hat``; 3. ``q_i+ = Omega(w_meas - beta_i) q_i``.
+4. ``dp_i+ = grp(q_i+ (x) (q_0+)^-1)``; ``x- = sum W chi+``, ``P- = sum W (.)(.)^T + Q``.
+5. ``y_i = A(q_i+) b_ref + b_m,i``; ``P_yy``, ``P_xy`` (without R).
+6. Fault test ``beta_k = e^T (P_yy + R)^-1 e`` (eq. 9); if over the threshold and R-adaptation is
+   on, ``R_eff = S* R`` (eqs. 5-7); ``K = P_xy (P_yy + R_eff)^-1`` (eq. 8);
+   ``x+ = x- + K e``, ``P+ = P- - K (P_yy + R_eff) K^T``.
+7. Q-adaptation (eqs. 1-4, Maybeck form, see ``_adapt_q``); reset ``q_hat = dq(dp+) (x) q_0+``.
+
+A dropped magnetometer sample (any NaN) skips 6-7: the state is the prediction.
+Guards: P is symmetrised; a failed Cholesky is retried with a relative diagonal jitter (counted);
+a step that still fails, or produces a non-finite state, marks that filter diverged and leaves its
+last good state in place. Nothing raises inside the batch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from raukf_gym.quaternion import (
+    error_rotation_vector,
+    grp_to_quat,
+    quat_mult,
+    quat_mult_conj,
+    quat_to_grp,
+)
+
+N_STATE = 9
+N_MEAS = 3
+N_SIGMA = 2 * N_STATE + 1
+
+# counters[b, :] (cumulative over the filter's life)
+CNT_JITTER = 0  # Cholesky retries with jitter
+CNT_Q_FLOOR = 1  # diagonal entries of Q raised to their floor (entries, not steps)
+CNT_Q_CROSS = 2  # cross terms clipped by |Q_qgb| <= sqrt(Q_q Q_gb)
+CNT_FAULT = 3  # steps on which the chi-square test fired
+CNT_UPDATES = 4  # measurement updates
+CNT_SKIPPED = 5  # dropped (NaN) measurements
+CNT_Q_STEPS = 6  # Q-adaptation steps
+CNT_R_SCALED = 7  # steps with R scaled (R-adaptation active and fault detected)
+N_COUNTERS = 8
+
+# stats[b, :] (per call; what the environment observes and rewards)
+ST_STEPS = 0
+ST_UPDATES = 1
+ST_NIS_SUM = 2
+ST_NIS_MAX = 3
+ST_FLAGGED = 4
+ST_NU_SUM = 5  # 3 entries: whitened innovation (P_yy + R)^-1/2 e
+ST_NU_SQ = 8  # 3 entries
+ST_ERR_SQ_SUM = 11  # attitude error^2 [deg^2] (truth)
+ST_ERR_MAX = 12  # [deg]
+ST_LOG_ERR_SUM = 13  # log10(error [deg])
+ST_NEES_SUM = 14
+ST_BMAG_SUM = 15  # |measured field| [nT]
+N_STATS = 16
+
+# rec[b, k, :] (per step, optional)
+REC_ERR = 0  # attitude error angle [deg]
+REC_RPY = 1  # roll, pitch, yaw errors [deg] (3)
+REC_GB_ERR = 4  # gyro bias error [rad/s] (3)
+REC_MB_ERR = 7  # magnetometer bias error [nT] (3)
+REC_INNOV = 10  # innovation e [nT] (3)
+REC_NIS = 13  # e^T (P_yy + R)^-1 e
+REC_NEES = 14  # attitude NEES (3 dof)
+REC_FAULT = 15  # 1 if the chi-square test fired
+REC_QDIAG = 16  # diag(Q) (9) in force after the step
+REC_QCROSS = 25  # Q_qgb (3)
+REC_PDIAG = 28  # diag(P+) (9)
+REC_RSCALE = 37  # diag(S*) (3), 1 when not scaled
+N_REC = 40
+
+JITTER_LEVELS = (1e-10, 1e-7, 1e-4)
+
+
+@njit(cache=True)
+def _chol(A, L, n):
+    """Lower Cholesky factor of the leading n x n block of A into L. False if not PD."""
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not (s > 0.0) or not np.isfinite(s):
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        inv = 1.0 / d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s * inv
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _chol_jitter(M, L, n, counters, b):
+    """Cholesky with up to three relative diagonal jitters. Modifies M on retry."""
+    if _chol(M, L, n):
+        return True
+    for lev in range(3):
+        eps = JITTER_LEVELS[lev]
+        counters[b, CNT_JITTER] += 1
+        for i in range(n):
+            M[i, i] += eps * abs(M[i, i])
+        if _chol(M, L, n):
+            return True
+    return False
+
+
+@njit(cache=True)
+def _solve3(L, v, out):
+    """out = (L L^T)^-1 v for a 3x3 lower factor L."""
+    y0 = v[0] / L[0, 0]
+    y1 = (v[1] - L[1, 0] * y0) / L[1, 1]
+    y2 = (v[2] - L[2, 0] * y0 - L[2, 1] * y1) / L[2, 2]
+    out[2] = y2 / L[2, 2]
+    out[1] = (y1 - L[2, 1] * out[2]) / L[1, 1]
+    out[0] = (y0 - L[1, 0] * out[1] - L[2, 0] * out[2]) / L[0, 0]
+
+
+@njit(cache=True)
+def _whiten3(L, v, out):
+    """out = L^-1 v (forward substitution)."""
+    out[0] = v[0] / L[0, 0]
+    out[1] = (v[1] - L[1, 0] * out[0]) / L[1, 1]
+    out[2] = (v[2] - L[2, 0] * out[0] - L[2, 1] * out[1]) / L[2, 2]
+
+
+@njit(cache=True)
+def _adapt_q(Q, Pm, Pp, dx, gamma, q_floor, counters, b):
+    """Q-adaptation, paper eqs. 1-4, with the projection of spec section 2.
+
+    Q* = dx dx^T + P(k+1|k+1) - P(k+1|k) + Q(k)   (Maybeck; the OCR prints the last three signs
+    flipped, which gives E[Q*] != Q), Q(k+1) = gamma Q* + (1 - gamma) Q(k)
+    = Q(k) + gamma (dx dx^T + P+ - P-). Only the entries of the eq. 4 structure are kept:
+    diagonal attitude, gyro-bias and magnetometer-bias blocks and the diagonal attitude/gyro-bias
+    cross block. Diagonals are floored; |Q_qgb,i| <= sqrt(Q_q,i Q_gb,i) keeps Q PSD.
+    """
+    for i in range(N_STATE):
+        v = Q[i, i] + gamma * (dx[i] * dx[i] + Pp[i, i] - Pm[i, i])
+        fl = q_floor[i // 3]
+        if not (v >= fl):  # also catches NaN
+            v = fl
+            counters[b, CNT_Q_FLOOR] += 1
+        Q[i, i] = v
+    for i in range(3):
+        j = i + 3
+        c = Q[i, j] + gamma * (dx[i] * dx[j] + Pp[i, j] - Pm[i, j])
+        bound = np.sqrt(Q[i, i] * Q[j, j])
+        if c > bound:
+            c = bound
+            counters[b, CNT_Q_CROSS] += 1
+        elif c < -bound:
+            c = -bound
+            counters[b, CNT_Q_CROSS] += 1
+        elif not np.isfinite(c):
+            c = 0.0
+            counters[b, CNT_Q_CROSS] += 1
+        Q[i, j] = c
+        Q[j, i] = c
+    counters[b, CNT_Q_STEPS] += 1
+
+
+@njit(cache=True)
+def run_batch(
+    q_hat,
+    beta,
+    bm,
+    P,
+    Q,
+    innov_buf,
+    innov_count,
+    step,
+    diverged,
+    counters,
+    traj_idx,
+    q_adapt,
+    r_adapt,
+    gamma,
+    chi2_threshold,
+    mu,
+    R,
+    lam,
+    dt,
+    q_floor,
+    gyro,
+    mag,
+    b_ref,
+    q_true,
+    beta_true,
+    bm_true,
+    n_steps,
+    stats,
+    rec,
+):
+    """Advance every filter by up to ``n_steps`` samples (fewer at the end of its trajectory).
+
+    State, modified in place (B filters):
+        q_hat (B, 4), beta (B, 3) [rad/s], bm (B, 3) [nT], P (B, 9, 9), Q (B, 9, 9),
+        innov_buf (B, mu_max, 3) [nT] ring buffer of innovations, innov_count (B,) innovations seen,
+        step (B,) next sample index, diverged (B,) bool, counters (B, N_COUNTERS) int64.
+    Per-filter settings (may change between calls):
+        traj_idx (B,) row of the trajectory arrays, q_adapt (B,) bool, r_adapt (B,) bool,
+        gamma (B,) in (0, 1], chi2_threshold (B,), mu (B,) window length <= mu_max,
+        R (B, 3, 3) [nT^2] nominal measurement noise.
+    Constants: lam (sigma-point spread lambda), dt [s], q_floor (3,) floors of the diagonal Q
+        blocks [rad^2, (rad/s)^2, nT^2].
+    Data (T trajectories of N intervals): gyro (T, N, 3) [rad/s] over [t_k, t_k+1],
+        mag (T, N+1, 3) [nT] at t_k (NaN = dropped), b_ref (T, N+1, 3) [nT] reference field in I.
+    Truth (for stats and records; pass arrays with first dimension 0 to skip):
+        q_true (T, N+1, 4), beta_true (T, N+1, 3), bm_true (T, 3).
+    Outputs: stats (B, N_STATS) zeroed and filled for this call; rec (B, n_steps, N_REC) filled
+        when ``rec.shape[1] > 0`` (NaN where a filter did not step).
+    """
+    B = q_hat.shape[0]
+    n = N_STATE
+    c = n + lam
+    w0 = lam / c
+    wi = 0.5 / c
+    has_truth = q_true.shape[0] > 0
+    do_rec = rec.shape[1] > 0
+    mu_max = innov_buf.shape[1]
+
+    M = np.empty((n, n))
+    L = np.empty((n, n))
+    chi = np.empty((N_SIGMA, n))
+    qs = np.empty((N_SIGMA, 4))
+    ys = np.empty((N_SIGMA, 3))
+    xm = np.empty(n)
+    ym = np.empty(3)
+    Pm = np.empty((n, n))
+    Pp = np.empty((n, n))
+    Pyy = np.empty((3, 3))
+    Pxy = np.empty((n, 3))
+    S = np.empty((3, 3))
+    Ls = np.empty((3, 3))
+    Reff = np.empty((3, 3))
+    K = np.empty((n, 3))
+    e = np.empty(3)
+    nu = np.empty(3)
+    tmp3 = np.empty(3)
+    sc = np.ones(3)
+    dx = np.empty(n)
+    dq = np.empty(4)
+    qa = np.empty(4)
+    qb = np.empty(4)
+    qnew = np.empty(4)
+    dpv = np.empty(3)
+    wv = np.empty(3)
+    rv = np.empty(3)
+    C3 = np.empty((3, 3))
+    Rinv = np.empty((3, 3))
+    Lr = np.empty((3, 3))
+    col = np.empty(3)
+
+    for b in range(B):
+        for j in range(N_STATS):
+            stats[b, j] = 0.0
+        if do_rec:
+            for k in range(rec.shape[1]):
+                for j in range(N_REC):
+                    rec[b, k, j] = np.nan
+        if diverged[b]:
+            continue
+        t = traj_idx[b]
+        n_int = gyro.shape[1]
+        g_b = gamma[b]
+        thr = chi2_threshold[b]
+        mu_b = mu[b]
+        if mu_b > mu_max:
+            mu_b = mu_max
+        if mu_b < 1:
+            mu_b = 1
+
+        for it in range(n_steps):
+            k = step[b]
+            if k >= n_int:
+                break
+
+            # 1. sigma points from chol((n + lambda)(P + Q)), symmetrised
+            for i in range(n):
+                for j in range(i + 1):
+                    v = c * (0.5 * (P[b, i, j] + P[b, j, i]) + Q[b, i, j])
+                    M[i, j] = v
+                    M[j, i] = v
+            if not _chol_jitter(M, L, n, counters, b):
+                diverged[b] = True
+                break
+
+            # 2.-3. attitude of each sigma point, propagated with its own bias
+            for s in range(N_SIGMA):
+                if s == 0:
+                    sgn = 0.0
+                    ci = 0
+                elif s <= n:
+                    sgn = 1.0
+                    ci = s - 1
+                else:
+                    sgn = -1.0
+                    ci = s - 1 - n
+                for i in range(3):
+                    dpv[i] = sgn * L[i, ci]
+                for i in range(3):
+                    chi[s, 3 + i] = beta[b, i] + sgn * L[3 + i, ci]
+                    chi[s, 6 + i] = bm[b, i] + sgn * L[6 + i, ci]
+                grp_to_quat(dpv, dq)
+                quat_mult(dq, q_hat[b], qa)
+                for i in range(3):
+                    wv[i] = gyro[t, k, i] - chi[s, 3 + i]
+                wn = np.sqrt(wv[0] * wv[0] + wv[1] * wv[1] + wv[2] * wv[2])
+                half = 0.5 * wn * dt
+                if wn > 1e-300:
+                    kk = np.sin(half) / wn
+                else:
+                    kk = 0.5 * dt
+                qb[0] = kk * wv[0]
+                qb[1] = kk * wv[1]
+                qb[2] = kk * wv[2]
+                qb[3] = np.cos(half)
+                quat_mult(qb, qa, dq)
+                for i in range(4):
+                    qs[s, i] = dq[i]
+
+            # 4. propagated error states relative to the propagated mean point
+            for s in range(N_SIGMA):
+                if s == 0:
+                    chi[0, 0] = 0.0
+                    chi[0, 1] = 0.0
+                    chi[0, 2] = 0.0
+                else:
+                    quat_mult_conj(qs[s], qs[0], dq)
+                    quat_to_grp(dq, dpv)
+                    chi[s, 0] = dpv[0]
+                    chi[s, 1] = dpv[1]
+                    chi[s, 2] = dpv[2]
+            for i in range(n):
+                v = w0 * chi[0, i]
+                for s in range(1, N_SIGMA):
+                    v += wi * chi[s, i]
+                xm[i] = v
+            for i in range(n):
+                for j in range(i + 1):
+                    v = w0 * (chi[0, i] - xm[i]) * (chi[0, j] - xm[j])
+                    for s in range(1, N_SIGMA):
+                        v += wi * (chi[s, i] - xm[i]) * (chi[s, j] - xm[j])
+                    v += Q[b, i, j]
+                    Pm[i, j] = v
+                    Pm[j, i] = v
+
+            # dropped sample: keep the prediction
+            k1 = k + 1
+            y0 = mag[t, k1, 0]
+            y1 = mag[t, k1, 1]
+            y2 = mag[t, k1, 2]
+            have_meas = np.isfinite(y0) and np.isfinite(y1) and np.isfinite(y2)
+            nis = np.nan
+            fault = False
+            for i in range(3):
+                sc[i] = 1.0
+                e[i] = np.nan
+            if have_meas:
+                # 5. predicted measurements
+                bx = b_ref[t, k1, 0]
+                by = b_ref[t, k1, 1]
+                bz = b_ref[t, k1, 2]
+                for s in range(N_SIGMA):
+                    q1, q2, q3, q4 = qs[s, 0], qs[s, 1], qs[s, 2], qs[s, 3]
+                    d = q4 * q4 - (q1 * q1 + q2 * q2 + q3 * q3)
+                    rvv = q1 * bx + q2 * by + q3 * bz
+                    cx = q2 * bz - q3 * by
+                    cy = q3 * bx - q1 * bz
+                    cz = q1 * by - q2 * bx
+                    ys[s, 0] = d * bx + 2.0 * rvv * q1 - 2.0 * q4 * cx + chi[s, 6]
+                    ys[s, 1] = d * by + 2.0 * rvv * q2 - 2.0 * q4 * cy + chi[s, 7]
+                    ys[s, 2] = d * bz + 2.0 * rvv * q3 - 2.0 * q4 * cz + chi[s, 8]
+                for i in range(3):
+                    v = w0 * ys[0, i]
+                    for s in range(1, N_SIGMA):
+                        v += wi * ys[s, i]
+                    ym[i] = v
+                for i in range(3):
+                    for j in range(i + 1):
+                        v = w0 * (ys[0, i] - ym[i]) * (ys[0, j] - ym[j])
+                        for s in range(1, N_SIGMA):
+                            v += wi * (ys[s, i] - ym[i]) * (ys[s, j] - ym[j])
+                        Pyy[i, j] = v
+                        Pyy[j, i] = v
+                for i in range(n):
+                    for j in range(3):
+                        v = w0 * (chi[0, i] - xm[i]) * (ys[0, j] - ym[j])
+                        for s in range(1, N_SIGMA):
+                            v += wi * (chi[s, i] - xm[i]) * (ys[s, j] - ym[j])
+                        Pxy[i, j] = v
+                e[0] = y0 - ym[0]
+                e[1] = y1 - ym[1]
+                e[2] = y2 - ym[2]
+
+                # 6. fault test with the nominal R (eq. 9)
+                for i in range(3):
+                    for j in range(3):
+                        S[i, j] = Pyy[i, j] + R[b, i, j]
+                if not _chol_jitter(S, Ls, 3, counters, b):
+                    diverged[b] = True
+                    break
+                _whiten3(Ls, e, nu)
+                nis = nu[0] * nu[0] + nu[1] * nu[1] + nu[2] * nu[2]
+                fault = nis > thr
+
+                # innovation window (includes the current innovation)
+                slot = innov_count[b] % mu_max
+                for i in range(3):
+                    innov_buf[b, slot, i] = e[i]
+                innov_count[b] += 1
+
+                use_scaled = r_adapt[b] and fault
+                if use_scaled:
+                    # eqs. 5-7: S_R = ((1/mu) sum e e^T - P_yy) R^-1, S* = diag(max(1, S_R,ii))
+                    m = mu_b
+                    if innov_count[b] < m:
+                        m = innov_count[b]
+                    for i in range(3):
+                        for j in range(3):
+                            C3[i, j] = 0.0
+                    for r in range(m):
+                        sl = (innov_count[b] - 1 - r) % mu_max
+                        for i in range(3):
+                            for j in range(3):
+                                C3[i, j] += innov_buf[b, sl, i] * innov_buf[b, sl, j]
+                    for i in range(3):
+                        for j in range(3):
+                            C3[i, j] = C3[i, j] / m - Pyy[i, j]
+                    # R^-1 through its Cholesky factor, column by column
+                    for i in range(3):
+                        for j in range(3):
+                            Reff[i, j] = R[b, i, j]
+                    if not _chol(Reff, Lr, 3):
+                        diverged[b] = True
+                        break
+                    for j in range(3):
+                        for i in range(3):
+                            col[i] = 1.0 if i == j else 0.0
+                        _solve3(Lr, col, tmp3)
+                        for i in range(3):
+                            Rinv[i, j] = tmp3[i]
+                    for i in range(3):
+                        v = 0.0
+                        for j in range(3):
+                            v += C3[i, j] * Rinv[j, i]
+                        sc[i] = v if v > 1.0 else 1.0
+                    # R_eff = S* R; written as S*^1/2 R S*^1/2, equal for diagonal R and symmetric
+                    for i in range(3):
+                        for j in range(3):
+                            Reff[i, j] = np.sqrt(sc[i] * sc[j]) * R[b, i, j]
+                    for i in range(3):
+                        for j in range(3):
+                            S[i, j] = Pyy[i, j] + Reff[i, j]
+                    if not _chol_jitter(S, Ls, 3, counters, b):
+                        diverged[b] = True
+                        break
+                    counters[b, CNT_R_SCALED] += 1
+
+                # gain K = P_xy S^-1 (eq. 8), state and covariance update
+                for i in range(n):
+                    for j in range(3):
+                        tmp3[j] = Pxy[i, j]
+                    _solve3(Ls, tmp3, col)
+                    for j in range(3):
+                        K[i, j] = col[j]
+                for i in range(n):
+                    dx[i] = K[i, 0] * e[0] + K[i, 1] * e[1] + K[i, 2] * e[2]
+                for i in range(n):
+                    for j in range(i + 1):
+                        v = 0.5 * (
+                            Pxy[i, 0] * K[j, 0]
+                            + Pxy[i, 1] * K[j, 1]
+                            + Pxy[i, 2] * K[j, 2]
+                            + Pxy[j, 0] * K[i, 0]
+                            + Pxy[j, 1] * K[i, 1]
+                            + Pxy[j, 2] * K[i, 2]
+                        )
+                        Pp[i, j] = Pm[i, j] - v
+                        Pp[j, i] = Pp[i, j]
+                for i in range(n):
+                    xm[i] += dx[i]
+            else:
+                for i in range(n):
+                    dx[i] = 0.0
+                    for j in range(n):
+                        Pp[i, j] = Pm[i, j]
+
+            # 7. reset the attitude; check the new state before committing it
+            dpv[0] = xm[0]
+            dpv[1] = xm[1]
+            dpv[2] = xm[2]
+            grp_to_quat(dpv, dq)
+            quat_mult(dq, qs[0], qnew)
+            qn = np.sqrt(qnew[0] ** 2 + qnew[1] ** 2 + qnew[2] ** 2 + qnew[3] ** 2)
+            ok = np.isfinite(qn) and qn > 0.0
+            for i in range(n):
+                if not (np.isfinite(xm[i]) and Pp[i, i] > 0.0 and np.isfinite(Pp[i, i])):
+                    ok = False
+            if not ok:
+                diverged[b] = True
+                break
+            for i in range(4):
+                q_hat[b, i] = qnew[i] / qn
+            for i in range(3):
+                beta[b, i] = xm[3 + i]
+                bm[b, i] = xm[6 + i]
+            for i in range(n):
+                for j in range(n):
+                    P[b, i, j] = Pp[i, j]
+            if have_meas:
+                counters[b, CNT_UPDATES] += 1
+                if fault:
+                    counters[b, CNT_FAULT] += 1
+                if q_adapt[b]:
+                    _adapt_q(Q[b], Pm, Pp, dx, g_b, q_floor, counters, b)
+            else:
+                counters[b, CNT_SKIPPED] += 1
+            step[b] = k1
+
+            # statistics and records
+            stats[b, ST_STEPS] += 1.0
+            if have_meas:
+                stats[b, ST_UPDATES] += 1.0
+                stats[b, ST_NIS_SUM] += nis
+                if nis > stats[b, ST_NIS_MAX]:
+                    stats[b, ST_NIS_MAX] = nis
+                if fault:
+                    stats[b, ST_FLAGGED] += 1.0
+                for i in range(3):
+                    stats[b, ST_NU_SUM + i] += nu[i]
+                    stats[b, ST_NU_SQ + i] += nu[i] * nu[i]
+                stats[b, ST_BMAG_SUM] += np.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+            err_deg = np.nan
+            nees = np.nan
+            if has_truth:
+                ang = error_rotation_vector(q_hat[b], q_true[t, k1], rv)
+                err_deg = np.degrees(ang)
+                # NEES: the true error state dp with q_true = dq(dp) (x) q_hat
+                quat_mult_conj(q_true[t, k1], q_hat[b], dq)
+                quat_to_grp(dq, dpv)
+                for i in range(3):
+                    for j in range(3):
+                        C3[i, j] = P[b, i, j]
+                if _chol(C3, Lr, 3):
+                    _whiten3(Lr, dpv, tmp3)
+                    nees = tmp3[0] ** 2 + tmp3[1] ** 2 + tmp3[2] ** 2
+                stats[b, ST_ERR_SQ_SUM] += err_deg * err_deg
+                if err_deg > stats[b, ST_ERR_MAX]:
+                    stats[b, ST_ERR_MAX] = err_deg
+                stats[b, ST_LOG_ERR_SUM] += np.log10(max(err_deg, 1e-12))
+                stats[b, ST_NEES_SUM] += nees
+            if do_rec:
+                rb = rec[b, it]
+                rb[REC_ERR] = err_deg
+                if has_truth:
+                    for i in range(3):
+                        rb[REC_RPY + i] = np.degrees(rv[i])
+                        rb[REC_GB_ERR + i] = beta[b, i] - beta_true[t, k1, i]
+                        rb[REC_MB_ERR + i] = bm[b, i] - bm_true[t, i]
+                for i in range(3):
+                    rb[REC_INNOV + i] = e[i]
+                    rb[REC_RSCALE + i] = sc[i]
+                    rb[REC_QCROSS + i] = Q[b, i, i + 3]
+                rb[REC_NIS] = nis
+                rb[REC_NEES] = nees
+                rb[REC_FAULT] = 1.0 if fault else 0.0
+                for i in range(n):
+                    rb[REC_QDIAG + i] = Q[b, i, i]
+                    rb[REC_PDIAG + i] = P[b, i, i]

@@ -1,0 +1,45 @@
+"""Shared fixtures: short scenarios and their trajectories (session-cached)."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+from raukf_gym.filter.config import FilterConfig  # noqa: E402
+from raukf_gym.sim.faults import FaultConfig  # noqa: E402
+from raukf_gym.sim.scenario import ScenarioConfig  # noqa: E402
+from raukf_gym.sim.trajectory import generate_batch  # noqa: E402
+
+
+def short_scenario(duration_s: float = 3000.0, faults=()) -> ScenarioConfig:
+    return dataclasses.replace(ScenarioConfig(), duration_s=duration_s, faults=tuple(faults))
+
+
+@pytest.fixture(scope="session")
+def filter_cfg() -> FilterConfig:
+    return FilterConfig()
+
+
+@pytest.fixture(scope="session")
+def short_traj():
+    sc = short_scenario(3000.0)
+    return sc, generate_batch(sc, [11, 12, 13])
+
+
+@pytest.fixture(scope="session")
+def fault_traj():
+    """8000 s run from a converged start with the paper's fault moved to 5000-5200 s."""
+    sc = short_scenario(8000.0, [FaultConfig(kind="mag_bias_step", axis="x", t_start_s=5000.0, duration_s=200.0, size=20000.0)])
+    return sc, generate_batch(sc, [21, 22])
+
+
+def relative_close(a, b, rtol):
+    a, b = np.asarray(a), np.asarray(b)
+    scale = np.maximum(np.abs(b), 1e-300)
+    return np.max(np.abs(a - b) / scale)
