@@ -24,7 +24,7 @@ GRP_A = 1.0
 GRP_F = 4.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def quat_mult(q, p, out):
     """``out = q (x) p`` (scalar last, ``A(q (x) p) = A(q) A(p)``)."""
     q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
@@ -39,7 +39,7 @@ def quat_mult(q, p, out):
     out[3] = q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def quat_mult_conj(q, p, out):
     """``out = q (x) p^-1`` for unit ``p``."""
     q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
@@ -53,7 +53,7 @@ def quat_mult_conj(q, p, out):
     out[3] = q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def attitude_matrix(q, out):
     """``out = A(q)`` (3x3), reference -> body."""
     q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
@@ -69,7 +69,7 @@ def attitude_matrix(q, out):
     out[2, 2] = d + 2.0 * q3 * q3
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rotate(q, v, out):
     """``out = A(q) v`` without forming the matrix."""
     q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
@@ -84,7 +84,7 @@ def rotate(q, v, out):
     out[2] = d * v[2] + 2.0 * rv * q3 - 2.0 * q4 * cz
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def grp_to_quat(dp, out):
     """GRP (a=1, f=4) -> error quaternion (spec section 1)."""
     a = GRP_A
@@ -98,7 +98,7 @@ def grp_to_quat(dp, out):
     out[3] = dq4
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def quat_to_grp(dq, out):
     """Error quaternion -> GRP (a=1, f=4). Uses the sign with ``dq4 >= 0`` (shortest rotation)."""
     s = 1.0
@@ -110,7 +110,7 @@ def quat_to_grp(dq, out):
     out[2] = s * k * dq[2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def propagate_quat(q, w, dt, out):
     """Closed-form discrete kinematics ``out = Omega(w) q`` for a constant body rate ``w`` [rad/s]."""
     wn = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
@@ -128,7 +128,7 @@ def propagate_quat(q, w, dt, out):
     quat_mult(psi, q, out)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def error_rotation_vector(q_est, q_true, out):
     """Rotation vector [rad] of ``dq = q_est (x) q_true^-1`` (body frame); returns the angle [rad]."""
     dq = np.empty(4)
@@ -199,7 +199,7 @@ def quat_from_matrix(A: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def error_angles_batch(q_est, q_true, angle_out, rotvec_out):
     """Batched attitude error: ``q_est, q_true: (N, 4)`` -> angle [rad] ``(N,)``, rotation vector ``(N, 3)``."""
     v = np.empty(3)

@@ -87,7 +87,7 @@ N_REC = 40
 JITTER_LEVELS = (1e-10, 1e-7, 1e-4)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _chol(A, L, n):
     """Lower Cholesky factor of the leading n x n block of A into L. False if not PD."""
     for j in range(n):
@@ -124,7 +124,7 @@ def _chol_jitter(M, L, n, counters, b):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _solve3(L, v, out):
     """out = (L L^T)^-1 v for a 3x3 lower factor L."""
     y0 = v[0] / L[0, 0]
@@ -135,12 +135,36 @@ def _solve3(L, v, out):
     out[0] = (y0 - L[1, 0] * out[1] - L[2, 0] * out[2]) / L[0, 0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _whiten3(L, v, out):
     """out = L^-1 v (forward substitution)."""
     out[0] = v[0] / L[0, 0]
     out[1] = (v[1] - L[1, 0] * out[0]) / L[1, 1]
     out[2] = (v[2] - L[2, 0] * out[0] - L[2, 1] * out[1]) / L[2, 2]
+
+
+@njit(cache=True, inline="always")
+def _rotation_quat(w, dt, out):
+    """Quaternion of the rotation by |w| dt about w: [sin(|w|dt/2) w/|w|, cos(|w|dt/2)].
+
+    Below |w| dt / 2 = 0.01 rad the Taylor series (to x^8, remainder < 1e-26) replaces sin/cos.
+    """
+    wn2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    h2 = 0.25 * wn2 * dt * dt  # (|w| dt / 2)^2
+    if h2 < 1e-4:
+        # sin(x)/x and cos(x), x = |w| dt / 2
+        sx = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0)))
+        c = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0)))
+        k = 0.5 * dt * sx
+    else:
+        wn = np.sqrt(wn2)
+        half = 0.5 * wn * dt
+        c = np.cos(half)
+        k = np.sin(half) / wn
+    out[0] = k * w[0]
+    out[1] = k * w[1]
+    out[2] = k * w[2]
+    out[3] = c
 
 
 @njit(cache=True)
@@ -178,7 +202,12 @@ def _adapt_q(Q, Pm, Pp, dx, gamma, q_floor, counters, b):
     counters[b, CNT_Q_STEPS] += 1
 
 
-@njit(cache=True)
+# Reassociation lets LLVM vectorise the sigma-point sums; NaN/inf semantics are kept (no
+# 'nnan'/'ninf'), because the guards test for them.
+FAST = {"contract", "reassoc", "arcp", "nsz"}
+
+
+@njit(cache=True, fastmath=FAST)
 def run_batch(
     q_hat,
     beta,
@@ -240,9 +269,14 @@ def run_batch(
 
     M = np.empty((n, n))
     L = np.empty((n, n))
-    chi = np.empty((N_SIGMA, n))
+    chi = np.empty((n, N_SIGMA))  # [state, point]: the point sums run over contiguous memory
     qs = np.empty((N_SIGMA, 4))
-    ys = np.empty((N_SIGMA, 3))
+    ys = np.empty((3, N_SIGMA))
+    D = np.empty((n, N_SIGMA))
+    Dw = np.empty((n, N_SIGMA))  # W_s D[i, s]
+    Wv = np.full(N_SIGMA, wi)
+    Wv[0] = w0
+    DY = np.empty((3, N_SIGMA))
     xm = np.empty(n)
     ym = np.empty(3)
     Pm = np.empty((n, n))
@@ -261,6 +295,10 @@ def run_batch(
     dq = np.empty(4)
     qa = np.empty(4)
     qb = np.empty(4)
+    qrot0 = np.empty(4)
+    qh = np.empty(4)
+    q0p = np.empty(4)
+    qt = np.empty(4)
     qnew = np.empty(4)
     dpv = np.empty(3)
     wv = np.empty(3)
@@ -289,6 +327,8 @@ def run_batch(
         if mu_b < 1:
             mu_b = 1
 
+        for i in range(4):
+            qh[i] = q_hat[b, i]
         for it in range(n_steps):
             k = step[b]
             if k >= n_int:
@@ -318,49 +358,58 @@ def run_batch(
                 for i in range(3):
                     dpv[i] = sgn * L[i, ci]
                 for i in range(3):
-                    chi[s, 3 + i] = beta[b, i] + sgn * L[3 + i, ci]
-                    chi[s, 6 + i] = bm[b, i] + sgn * L[6 + i, ci]
+                    chi[3 + i, s] = beta[b, i] + sgn * L[3 + i, ci]
+                    chi[6 + i, s] = bm[b, i] + sgn * L[6 + i, ci]
                 grp_to_quat(dpv, dq)
-                quat_mult(dq, q_hat[b], qa)
-                for i in range(3):
-                    wv[i] = gyro[t, k, i] - chi[s, 3 + i]
-                wn = np.sqrt(wv[0] * wv[0] + wv[1] * wv[1] + wv[2] * wv[2])
-                half = 0.5 * wn * dt
-                if wn > 1e-300:
-                    kk = np.sin(half) / wn
+                quat_mult(dq, qh, qa)
+                # Columns 6-8 of the lower factor have no gyro-bias entries: those points share
+                # the mean point's rate and so its rotation quaternion qrot0.
+                if s == 0:
+                    for i in range(3):
+                        wv[i] = gyro[t, k, i] - chi[3 + i, s]
+                    _rotation_quat(wv, dt, qrot0)
+                    quat_mult(qrot0, qa, dq)
+                elif ci < 6:
+                    for i in range(3):
+                        wv[i] = gyro[t, k, i] - chi[3 + i, s]
+                    _rotation_quat(wv, dt, qb)
+                    quat_mult(qb, qa, dq)
                 else:
-                    kk = 0.5 * dt
-                qb[0] = kk * wv[0]
-                qb[1] = kk * wv[1]
-                qb[2] = kk * wv[2]
-                qb[3] = np.cos(half)
-                quat_mult(qb, qa, dq)
+                    quat_mult(qrot0, qa, dq)
                 for i in range(4):
                     qs[s, i] = dq[i]
 
             # 4. propagated error states relative to the propagated mean point
+            for i in range(4):
+                q0p[i] = qs[0, i]
             for s in range(N_SIGMA):
                 if s == 0:
                     chi[0, 0] = 0.0
-                    chi[0, 1] = 0.0
-                    chi[0, 2] = 0.0
+                    chi[1, 0] = 0.0
+                    chi[2, 0] = 0.0
                 else:
-                    quat_mult_conj(qs[s], qs[0], dq)
+                    for i in range(4):
+                        qa[i] = qs[s, i]
+                    quat_mult_conj(qa, q0p, dq)
                     quat_to_grp(dq, dpv)
-                    chi[s, 0] = dpv[0]
-                    chi[s, 1] = dpv[1]
-                    chi[s, 2] = dpv[2]
+                    chi[0, s] = dpv[0]
+                    chi[1, s] = dpv[1]
+                    chi[2, s] = dpv[2]
             for i in range(n):
-                v = w0 * chi[0, i]
-                for s in range(1, N_SIGMA):
-                    v += wi * chi[s, i]
+                v = 0.0
+                for s in range(N_SIGMA):
+                    v += Wv[s] * chi[i, s]
                 xm[i] = v
             for i in range(n):
+                for s in range(N_SIGMA):
+                    d = chi[i, s] - xm[i]
+                    D[i, s] = d
+                    Dw[i, s] = Wv[s] * d
+            for i in range(n):
                 for j in range(i + 1):
-                    v = w0 * (chi[0, i] - xm[i]) * (chi[0, j] - xm[j])
-                    for s in range(1, N_SIGMA):
-                        v += wi * (chi[s, i] - xm[i]) * (chi[s, j] - xm[j])
-                    v += Q[b, i, j]
+                    v = Q[b, i, j]
+                    for s in range(N_SIGMA):
+                        v += Dw[i, s] * D[j, s]
                     Pm[i, j] = v
                     Pm[j, i] = v
 
@@ -387,26 +436,29 @@ def run_batch(
                     cx = q2 * bz - q3 * by
                     cy = q3 * bx - q1 * bz
                     cz = q1 * by - q2 * bx
-                    ys[s, 0] = d * bx + 2.0 * rvv * q1 - 2.0 * q4 * cx + chi[s, 6]
-                    ys[s, 1] = d * by + 2.0 * rvv * q2 - 2.0 * q4 * cy + chi[s, 7]
-                    ys[s, 2] = d * bz + 2.0 * rvv * q3 - 2.0 * q4 * cz + chi[s, 8]
+                    ys[0, s] = d * bx + 2.0 * rvv * q1 - 2.0 * q4 * cx + chi[6, s]
+                    ys[1, s] = d * by + 2.0 * rvv * q2 - 2.0 * q4 * cy + chi[7, s]
+                    ys[2, s] = d * bz + 2.0 * rvv * q3 - 2.0 * q4 * cz + chi[8, s]
                 for i in range(3):
-                    v = w0 * ys[0, i]
-                    for s in range(1, N_SIGMA):
-                        v += wi * ys[s, i]
+                    v = 0.0
+                    for s in range(N_SIGMA):
+                        v += Wv[s] * ys[i, s]
                     ym[i] = v
                 for i in range(3):
+                    for s in range(N_SIGMA):
+                        DY[i, s] = ys[i, s] - ym[i]
+                for i in range(3):
                     for j in range(i + 1):
-                        v = w0 * (ys[0, i] - ym[i]) * (ys[0, j] - ym[j])
-                        for s in range(1, N_SIGMA):
-                            v += wi * (ys[s, i] - ym[i]) * (ys[s, j] - ym[j])
+                        v = 0.0
+                        for s in range(N_SIGMA):
+                            v += Wv[s] * DY[i, s] * DY[j, s]
                         Pyy[i, j] = v
                         Pyy[j, i] = v
                 for i in range(n):
                     for j in range(3):
-                        v = w0 * (chi[0, i] - xm[i]) * (ys[0, j] - ym[j])
-                        for s in range(1, N_SIGMA):
-                            v += wi * (chi[s, i] - xm[i]) * (ys[s, j] - ym[j])
+                        v = 0.0
+                        for s in range(N_SIGMA):
+                            v += Dw[i, s] * DY[j, s]
                         Pxy[i, j] = v
                 e[0] = y0 - ym[0]
                 e[1] = y1 - ym[1]
@@ -510,7 +562,7 @@ def run_batch(
             dpv[1] = xm[1]
             dpv[2] = xm[2]
             grp_to_quat(dpv, dq)
-            quat_mult(dq, qs[0], qnew)
+            quat_mult(dq, q0p, qnew)
             qn = np.sqrt(qnew[0] ** 2 + qnew[1] ** 2 + qnew[2] ** 2 + qnew[3] ** 2)
             ok = np.isfinite(qn) and qn > 0.0
             for i in range(n):
@@ -521,6 +573,7 @@ def run_batch(
                 break
             for i in range(4):
                 q_hat[b, i] = qnew[i] / qn
+                qh[i] = q_hat[b, i]
             for i in range(3):
                 beta[b, i] = xm[3 + i]
                 bm[b, i] = xm[6 + i]
@@ -553,10 +606,12 @@ def run_batch(
             err_deg = np.nan
             nees = np.nan
             if has_truth:
-                ang = error_rotation_vector(q_hat[b], q_true[t, k1], rv)
+                for i in range(4):
+                    qt[i] = q_true[t, k1, i]
+                ang = error_rotation_vector(qh, qt, rv)
                 err_deg = np.degrees(ang)
                 # NEES: the true error state dp with q_true = dq(dp) (x) q_hat
-                quat_mult_conj(q_true[t, k1], q_hat[b], dq)
+                quat_mult_conj(qt, qh, dq)
                 quat_to_grp(dq, dpv)
                 for i in range(3):
                     for j in range(3):

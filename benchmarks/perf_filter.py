@@ -1,0 +1,139 @@
+"""Filter speed: microseconds per filter step, batch sizes, filterpy ratio, compile time.
+
+    python benchmarks/perf_filter.py            # writes the filter section of results/perf.md
+
+Targets (issue 2): <= 4 us per step for one filter (whole run in one call), <= 3 us per filter
+step at B = 64, >= 100x faster than filterpy's UnscentedKalmanFilter on the same model and
+trajectory, the 40000-step paper run of one RAUKF in <= 0.3 s after compile.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+from benchmarks.perf_report import update_section  # noqa: E402
+from raukf_gym.filter.batch import BatchFilter  # noqa: E402
+from raukf_gym.filter.config import FilterConfig  # noqa: E402
+from raukf_gym.sim.scenario import ScenarioConfig  # noqa: E402
+from raukf_gym.sim.trajectory import generate_batch  # noqa: E402
+
+COMPILE_SNIPPET = """
+import time, numpy as np
+t0 = time.perf_counter()
+from raukf_gym.filter.batch import BatchFilter
+from raukf_gym.filter.config import FilterConfig
+from raukf_gym.sim.scenario import ScenarioConfig
+from raukf_gym.sim.trajectory import generate_batch
+import dataclasses
+sc = dataclasses.replace(ScenarioConfig(), duration_s=10.0)
+tr = generate_batch(sc, [0])
+bf = BatchFilter(1, FilterConfig(), 1.0)
+bf.reset([0], tr.q_BI_est0, "raukf")
+bf.run(tr, 10, record=True)
+bf.run(tr, 10, record=False, truth=False)
+print(time.perf_counter() - t0)
+"""
+
+
+def compile_times() -> tuple[float, float]:
+    """(cold compile, warm start from the on-disk cache) [s], each in a fresh process."""
+    with tempfile.TemporaryDirectory() as d:
+        env = dict(os.environ, NUMBA_CACHE_DIR=d, PYTHONPATH=REPO)
+        cold = float(subprocess.run([sys.executable, "-c", COMPILE_SNIPPET], env=env, capture_output=True, text=True, check=True).stdout.split()[-1])
+        warm = float(subprocess.run([sys.executable, "-c", COMPILE_SNIPPET], env=env, capture_output=True, text=True, check=True).stdout.split()[-1])
+    return cold, warm
+
+
+def time_batch(traj, cfg, B: int, n_steps: int, variant: str = "raukf", repeats: int = 3) -> float:
+    """Best-of-``repeats`` microseconds per filter step for ``B`` filters over ``n_steps``."""
+    best = np.inf
+    for _ in range(repeats):
+        bf = BatchFilter(B, cfg, 1.0)
+        idx = np.arange(B) % traj.n_traj
+        bf.reset(slice(None), traj.q_BI_est0[idx], variant, traj_idx=idx)
+        t0 = time.perf_counter()
+        bf.run(traj, n_steps, record=False, truth=False)
+        best = min(best, time.perf_counter() - t0)
+    return best / (B * n_steps) * 1e6
+
+
+def time_filterpy(traj, cfg, n_steps: int) -> float:
+    from raukf_gym.filter.filterpy_reference import FilterpyUSQUE
+
+    bf = BatchFilter(1, cfg, 1.0)
+    fp = FilterpyUSQUE(traj.q_BI_est0[0], cfg.initial_P(), bf.Q[0], cfg.R(), cfg.sigma_point_lambda, 1.0)
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        fp.step(traj.gyro_rad_s[0, k], traj.mag_nT[0, k + 1], traj.b_ref_filter_I_nT[0, k + 1])
+    return (time.perf_counter() - t0) / n_steps * 1e6
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=os.path.join(REPO, "results", "perf.md"))
+    ap.add_argument("--filterpy-steps", type=int, default=500)
+    args = ap.parse_args()
+
+    cold, warm = compile_times()
+    sc = ScenarioConfig()
+    cfg = FilterConfig()
+    traj = generate_batch(sc, list(range(8)))
+    n = sc.n_steps
+
+    # warm this process's dispatcher
+    time_batch(traj, cfg, 1, 10, repeats=1)
+    t0 = time.perf_counter()
+    bf = BatchFilter(1, cfg, 1.0)
+    bf.reset([0], traj.q_BI_est0[:1], "raukf")
+    bf.run(traj, n, record=False, truth=False)
+    paper_run_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    bf.reset([0], traj.q_BI_est0[:1], "raukf")
+    bf.run(traj, n, record=True, truth=True)
+    paper_run_rec_s = time.perf_counter() - t0
+
+    rows = []
+    for variant in ("ukf", "raukf"):
+        rows.append((f"1 filter, {variant}, whole {n}-step run in one call", time_batch(traj, cfg, 1, n, variant)))
+    for B, steps in ((1, 4000), (64, 4000), (1024, 1000)):
+        rows.append((f"B = {B}, raukf, {steps} steps per call", time_batch(traj, cfg, B, steps)))
+    fp_us = time_filterpy(traj, cfg, args.filterpy_steps)
+    ukf_us = rows[0][1]
+
+    lines = [
+        f"Command: `python benchmarks/perf_filter.py` on {time.strftime('%Y-%m-%d', time.gmtime())}, "
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        "one thread (the kernel is serial).",
+        "",
+        "| case | us per filter step | target |",
+        "|---|---|---|",
+    ]
+    targets = {0: "<= 4", 1: "<= 4", 3: "<= 3"}
+    for i, (label, us) in enumerate(rows):
+        lines.append(f"| {label} | {us:.2f} | {targets.get(i, '')} |")
+    lines += [
+        f"| filterpy UnscentedKalmanFilter, same USQUE model and trajectory ({args.filterpy_steps} steps) | {fp_us:.1f} | |",
+        "",
+        f"- kernel vs filterpy (UKF, one filter): **{fp_us / ukf_us:.0f}x** faster (target >= 100x).",
+        f"- 40000-step paper run of one RAUKF: **{paper_run_s:.3f} s** (target <= 0.3 s); "
+        f"with per-step records and truth metrics: {paper_run_rec_s:.3f} s.",
+        f"- compile: {cold:.1f} s cold (empty cache, fresh process), {warm:.2f} s warm start from the on-disk "
+        "numba cache (import, load and first call).",
+    ]
+    update_section(args.out, "Filter kernel", "\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
