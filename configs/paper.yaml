@@ -24,7 +24,7 @@ scenario:
     gravity_gradient: true
     substeps: 1
   gyro:
-    sigma_v_rad_s05: 3.1622776601683795e-07   # assumed: sqrt(10) 1e-7 (Crassidis & Markley)
+    sigma_v_rad_s05: 3.162277660168379e-07    # assumed: sqrt(10) 1e-7 (Crassidis & Markley)
     sigma_u_rad_s15: 3.1622776601683795e-10   # assumed: sqrt(10) 1e-10
     initial_bias_deg_h: [0.1, 0.1, 0.1]       # assumed
   magnetometer:
@@ -45,7 +45,7 @@ filter:
     mag_bias_nT: 5000.0
   initial_q:                     # paper digits read in degree units (spec section 5)
     q_q_rad2: 3.0461741978670857e-07        # 1e-3 deg^2
-    q_qgb_rad2_s: -4.569261296800629e-11    # -1.5e-7 deg^2/s
+    q_qgb_rad2_s: -4.5692612968006284e-11   # -1.5e-7 deg^2/s
     q_gb_rad2_s2: 3.0461741978670857e-14    # 1e-10 (deg/s)^2
     q_mb_nT2: 1.0
   q_floor:                       # assumed: floors of the adapted diagonal Q

@@ -1,0 +1,10 @@
+"""raukf-gym: RAUKF attitude estimation for a nanosatellite, as a Gymnasium environment.
+
+Importing the package registers ``raukf_gym/RAUKF-v0`` and ``raukf_gym/RAUKFPaper-v0``.
+"""
+
+__version__ = "0.1.0"
+
+from raukf_gym.envs import register_envs as _register_envs
+
+_register_envs()

@@ -255,9 +255,11 @@ def _fmt_cell(values: np.ndarray, fmt: str) -> str:
     finite = v[np.isfinite(v)]
     if n_inf == v.size:
         return "never"
-    cell = fmt.format(finite.mean())
+    mean = finite.mean()
+    cell = fmt.format(mean)
     if finite.size > 1:
-        cell += " ± " + fmt.format(finite.std(ddof=1))
+        sd = finite.std(ddof=1)
+        cell += " ± " + ("0" if sd <= 1e-9 * abs(mean) else fmt.format(sd))
     if n_inf:
         cell += f" (never: {n_inf}/{v.size})"
     return cell

@@ -55,6 +55,12 @@ def describe_range(name: str, meta: Mapping[str, Any]) -> str:
 
 
 def _check_number(key: str, name: str, value: Any, meta: Mapping[str, Any], kind: type) -> float | int:
+    if isinstance(value, str):
+        # YAML 1.1 reads '1e-18' (no dot) as a string: accept numeric strings
+        try:
+            value = float(value)
+        except ValueError:
+            pass
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{key} = {value!r} must be a number ({describe_range(name, meta)})")
     if kind is int:

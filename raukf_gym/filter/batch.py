@@ -84,6 +84,8 @@ class BatchFilter:
         self.chi2_threshold = np.full(B, cfg.chi2_threshold)
         self.mu = np.full(B, cfg.mu, dtype=np.int64)
         self.q_floor = cfg.q_floor.array()
+        #: [deg] errors below this count as this in the log-error statistic (stats only)
+        self.err_floor_deg = 1e-6
         self._empty4 = np.zeros((0, 1, 4))
         self._empty3 = np.zeros((0, 1, 3))
         self._empty_bm = np.zeros((0, 3))
@@ -198,6 +200,7 @@ class BatchFilter:
             float(self.cfg.sigma_point_lambda),
             self.dt_s,
             self.q_floor,
+            float(self.err_floor_deg),
             traj.gyro_rad_s,
             traj.mag_nT,
             traj.b_ref_filter_I_nT,

@@ -67,7 +67,9 @@ ST_ERR_MAX = 12  # [deg]
 ST_LOG_ERR_SUM = 13  # log10(error [deg])
 ST_NEES_SUM = 14
 ST_BMAG_SUM = 15  # |measured field| [nT]
-N_STATS = 16
+ST_MB_ERR_SQ_SUM = 16  # |magnetometer-bias error|^2 [nT^2] (truth)
+ST_GB_ERR_SQ_SUM = 17  # |gyro-bias error|^2 [(rad/s)^2] (truth)
+N_STATS = 18
 
 # rec[b, k, :] (per step, optional)
 REC_ERR = 0  # attitude error angle [deg]
@@ -133,6 +135,25 @@ def _solve3(L, v, out):
     out[2] = y2 / L[2, 2]
     out[1] = (y1 - L[2, 1] * out[2]) / L[1, 1]
     out[0] = (y0 - L[1, 0] * out[1] - L[2, 0] * out[2]) / L[0, 0]
+
+
+@njit(cache=True, inline="always")
+def _inverse3_from_chol(L, out):
+    """out = (L L^T)^-1 for a 3x3 lower factor L (symmetric result)."""
+    a = 1.0 / L[0, 0]
+    d = 1.0 / L[1, 1]
+    f = 1.0 / L[2, 2]
+    # M = L^-1 (lower)
+    m10 = -L[1, 0] * a * d
+    m21 = -L[2, 1] * d * f
+    m20 = -(L[2, 0] * a + L[2, 1] * m10) * f
+    # out = M^T M
+    out[0, 0] = a * a + m10 * m10 + m20 * m20
+    out[1, 1] = d * d + m21 * m21
+    out[2, 2] = f * f
+    out[0, 1] = out[1, 0] = m10 * d + m20 * m21
+    out[0, 2] = out[2, 0] = m20 * f
+    out[1, 2] = out[2, 1] = m21 * f
 
 
 @njit(cache=True, inline="always")
@@ -229,6 +250,7 @@ def run_batch(
     lam,
     dt,
     q_floor,
+    err_floor_deg,
     gyro,
     mag,
     b_ref,
@@ -250,7 +272,8 @@ def run_batch(
         gamma (B,) in (0, 1], chi2_threshold (B,), mu (B,) window length <= mu_max,
         R (B, 3, 3) [nT^2] nominal measurement noise.
     Constants: lam (sigma-point spread lambda), dt [s], q_floor (3,) floors of the diagonal Q
-        blocks [rad^2, (rad/s)^2, nT^2].
+        blocks [rad^2, (rad/s)^2, nT^2], err_floor_deg: errors below it count as it in the
+        log-error statistic.
     Data (T trajectories of N intervals): gyro (T, N, 3) [rad/s] over [t_k, t_k+1],
         mag (T, N+1, 3) [nT] at t_k (NaN = dropped), b_ref (T, N+1, 3) [nT] reference field in I.
     Truth (for stats and records; pass arrays with first dimension 0 to skip):
@@ -286,6 +309,7 @@ def run_batch(
     S = np.empty((3, 3))
     Ls = np.empty((3, 3))
     Reff = np.empty((3, 3))
+    Sinv = np.empty((3, 3))
     K = np.empty((n, 3))
     e = np.empty(3)
     nu = np.empty(3)
@@ -529,12 +553,10 @@ def run_batch(
                     counters[b, CNT_R_SCALED] += 1
 
                 # gain K = P_xy S^-1 (eq. 8), state and covariance update
+                _inverse3_from_chol(Ls, Sinv)
                 for i in range(n):
                     for j in range(3):
-                        tmp3[j] = Pxy[i, j]
-                    _solve3(Ls, tmp3, col)
-                    for j in range(3):
-                        K[i, j] = col[j]
+                        K[i, j] = Pxy[i, 0] * Sinv[0, j] + Pxy[i, 1] * Sinv[1, j] + Pxy[i, 2] * Sinv[2, j]
                 for i in range(n):
                     dx[i] = K[i, 0] * e[0] + K[i, 1] * e[1] + K[i, 2] * e[2]
                 for i in range(n):
@@ -622,7 +644,14 @@ def run_batch(
                 stats[b, ST_ERR_SQ_SUM] += err_deg * err_deg
                 if err_deg > stats[b, ST_ERR_MAX]:
                     stats[b, ST_ERR_MAX] = err_deg
-                stats[b, ST_LOG_ERR_SUM] += np.log10(max(err_deg, 1e-12))
+                stats[b, ST_LOG_ERR_SUM] += np.log10(max(err_deg, err_floor_deg))
+                eb = 0.0
+                eg = 0.0
+                for i in range(3):
+                    eb += (bm[b, i] - bm_true[t, i]) ** 2
+                    eg += (beta[b, i] - beta_true[t, k1, i]) ** 2
+                stats[b, ST_MB_ERR_SQ_SUM] += eb
+                stats[b, ST_GB_ERR_SQ_SUM] += eg
                 stats[b, ST_NEES_SUM] += nees
             if do_rec:
                 rb = rec[b, it]

@@ -63,17 +63,30 @@ class FaultConfig:
         return m
 
     def window(self, t_s: np.ndarray) -> np.ndarray:
-        return (t_s >= self.t_start_s) & (t_s < self.t_start_s + self.duration_s)
+        """Samples with ``t_start <= t < t_start + duration``, with a 1e-9 relative tolerance so
+        that float sample times ``k dt`` (dt = 0.3 s, say) land on the right side of both edges."""
+        t_end = self.t_start_s + self.duration_s
+        eps = 1e-9 * max(1.0, abs(t_end))
+        return (t_s >= self.t_start_s - eps) & (t_s < t_end - eps)
+
+
+def gyro_bias_offsets(faults, t_s: np.ndarray) -> np.ndarray:
+    """Gyro-bias steps ``(N+1, 3)`` [rad/s]: offset of the true bias at each sample.
+
+    A step at ``t_start`` holds over the sample intervals that start inside the window: the gyro
+    reading of [t_k, t_k+1] gets the full offset of sample k (a step is not averaged over an
+    interval like the random-walk part).
+    """
+    out = np.zeros((t_s.shape[0], 3))
+    for f in faults:
+        if f.kind == "gyro_bias_step":
+            out[np.ix_(f.window(t_s), f.axis_mask())] += f.size * DEG_H_TO_RAD_S
+    return out
 
 
 def apply_gyro_bias_faults(faults, t_s: np.ndarray, beta_true: np.ndarray) -> np.ndarray:
     """Add gyro-bias steps to the true bias ``(N+1, 3)`` [rad/s]; returns a new array."""
-    out = beta_true.copy()
-    for f in faults:
-        if f.kind == "gyro_bias_step":
-            w = f.window(t_s)
-            out[np.ix_(w, f.axis_mask())] += f.size * DEG_H_TO_RAD_S
-    return out
+    return beta_true + gyro_bias_offsets(faults, t_s)
 
 
 def apply_mag_faults(faults, t_s: np.ndarray, mag: np.ndarray, rng: np.random.Generator):

@@ -35,12 +35,12 @@ class SpacecraftConfig:
     initial_attitude: str = param(
         "lvlh", choices=("lvlh", "random"), doc="body aligned with LVLH at t = 0, or uniformly random per seed"
     )
-    # Assumed (paper silent): nadir pointing, body aligned with LVLH and turning at the orbit rate
-    # (-n about body y, n = 1.1e-3 rad/s at 550 km). Sensitivity (10000-30000 s RMSE, seed 1):
-    # with a slow tumble (0.001, -0.0011, 0.002) rad/s the UKF and RAUKF barely change, but the
-    # oracle (tiny analytic Q, no inflation) becomes overconfident in the 30 deg start-up and
-    # converges to a wrong magnetometer bias (1.8 deg); with faster tumbles (~0.01 rad/s) all
-    # converge. results/benchmark/README.md reports this.
+    # Assumed (paper silent): nadir pointing, body aligned with LVLH at t = 0 and turning at about
+    # the orbit rate (-1.1e-3 rad/s about body y; n = 1.0948e-3 rad/s at 550 km, so the body
+    # librates within ~0.2 deg of LVLH under gravity gradient). Sensitivity
+    # (results/benchmark/sensitivity.md): with a slow tumble (0.001, -0.0011, 0.002) rad/s the
+    # UKF and RAUKF barely change, but the oracle (tiny analytic Q, no inflation) becomes
+    # overconfident in the 30 deg start-up and converges to a wrong magnetometer bias.
     initial_rate_rad_s: tuple[float, ...] = param(
         (0.0, -0.0011, 0.0), lo=-1.0, hi=1.0, length=3, doc="[rad/s] omega_BI_B at t = 0"
     )

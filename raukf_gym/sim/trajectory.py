@@ -21,7 +21,7 @@ import numpy as np
 from raukf_gym.atomic import write_bytes_atomic
 from raukf_gym.quaternion import quat_from_euler321, quat_mult
 from raukf_gym.sim.attitude import integrate_attitude
-from raukf_gym.sim.faults import DEG_H_TO_RAD_S, apply_gyro_bias_faults, apply_mag_faults
+from raukf_gym.sim.faults import DEG_H_TO_RAD_S, apply_mag_faults, gyro_bias_offsets
 from raukf_gym.sim.field import orbit_field_eci_nT
 from raukf_gym.sim.orbit import lvlh_quaternion
 from raukf_gym.sim.scenario import ScenarioConfig
@@ -107,6 +107,14 @@ def rotate_batch(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return d * v + 2.0 * np.sum(rho * v, axis=1, keepdims=True) * rho - 2.0 * q4 * np.cross(rho, v)
 
 
+def rk4_substeps(sc: ScenarioConfig, w0: np.ndarray) -> int:
+    """RK4 steps per sample: at least ``spacecraft.substeps``, and enough that |w0| h / 2 <= 0.005
+    rad, which keeps the unnormalised quaternion's norm drift (about (|w| h / 2)^6 / 72 per step)
+    below 1e-11 over 40000 s."""
+    need = int(np.ceil(np.linalg.norm(w0) * sc.dt_s / 0.01 - 1e-12))
+    return max(sc.spacecraft.substeps, need, 1)
+
+
 def generate_trajectory(sc: ScenarioConfig, seed: int) -> Trajectory:
     """One episode (batch axis of length 1) from scenario ``sc`` and ``seed``."""
     n = sc.n_steps
@@ -135,16 +143,17 @@ def generate_trajectory(sc: ScenarioConfig, seed: int) -> Trajectory:
     q_true = np.empty((n + 1, 4))
     w_true = np.empty((n + 1, 3))
     w_mean = np.empty((n, 3))
-    integrate_attitude(q0, w0, J, dt, n, sc.spacecraft.substeps, orbit_p, sc.spacecraft.gravity_gradient, q_true, w_true, w_mean)
+    integrate_attitude(q0, w0, J, dt, n, rk4_substeps(sc, w0), orbit_p, sc.spacecraft.gravity_gradient, q_true, w_true, w_mean)
 
     # gyro: Farrenkopf model, discrete form of spec section 1
     g = sc.gyro
     beta = np.empty((n + 1, 3))
     beta[0] = np.array(g.initial_bias_deg_h) * DEG_H_TO_RAD_S
     beta[1:] = beta[0] + np.cumsum(g.sigma_u_rad_s15 * np.sqrt(dt) * rng_gyro.standard_normal((n, 3)), axis=0)
-    beta = apply_gyro_bias_faults(sc.faults, t, beta)
     sd = np.sqrt(g.sigma_v_rad_s05**2 / dt + g.sigma_u_rad_s15**2 * dt / 12.0)
-    gyro = w_mean + 0.5 * (beta[:-1] + beta[1:]) + sd * rng_gyro.standard_normal((n, 3))
+    step = gyro_bias_offsets(sc.faults, t)
+    gyro = w_mean + 0.5 * (beta[:-1] + beta[1:]) + step[:-1] + sd * rng_gyro.standard_normal((n, 3))
+    beta += step
 
     # magnetometer
     m = sc.magnetometer

@@ -1,0 +1,275 @@
+"""Environment configuration: scenario distribution, decision interval, action, reward.
+
+Loaded from YAML (``configs/envs/*.yaml``) or built in code; validated like every config
+(:mod:`raukf_gym.validation`). The defaults are the training distribution of ``RAUKF-v0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from raukf_gym.filter.config import FilterConfig
+from raukf_gym.sim.faults import AXES, FAULT_KINDS, FaultConfig
+from raukf_gym.sim.orbit import OrbitParams
+from raukf_gym.sim.scenario import ScenarioConfig
+from raukf_gym.validation import ConfigError, from_mapping, param
+
+
+@dataclass(frozen=True)
+class ActionParam:
+    """One adaptation parameter: learned (part of the action) or fixed at the filter config value.
+
+    The action entry ``a`` in [-1, 1] maps to ``lo * (hi / lo) ** ((a + 1) / 2)`` (log scale) or
+    ``lo + (hi - lo) (a + 1) / 2`` (linear; mu is rounded to an integer).
+    """
+
+    learn: bool = param(True, doc="part of the action (else fixed at the filter config value)")
+    lo: float = param(1e-4, lo=0.0, lo_open=True, doc="value at action -1")
+    hi: float = param(1.0, lo=0.0, lo_open=True, doc="value at action +1")
+    log: bool = param(True, doc="log-scale mapping")
+
+    def check(self, where: str) -> None:
+        if not self.lo < self.hi:
+            raise ConfigError(f"{where}: lo = {self.lo} must be < hi = {self.hi}")
+
+    def to_value(self, a: np.ndarray) -> np.ndarray:
+        u = (np.asarray(a, dtype=float) + 1.0) / 2.0
+        if self.log:
+            return self.lo * (self.hi / self.lo) ** u
+        return self.lo + (self.hi - self.lo) * u
+
+    def to_action(self, value: np.ndarray | float) -> np.ndarray:
+        v = np.asarray(value, dtype=float)
+        if self.log:
+            u = np.log(v / self.lo) / np.log(self.hi / self.lo)
+        else:
+            u = (v - self.lo) / (self.hi - self.lo)
+        return 2.0 * u - 1.0
+
+
+@dataclass(frozen=True)
+class ActionConfig:
+    """Which of gamma, the chi-square fault threshold and mu the agent sets, and their ranges."""
+
+    gamma: ActionParam = param(default_factory=lambda: ActionParam(True, 1e-4, 1.0, True))
+    chi2_threshold: ActionParam = param(default_factory=lambda: ActionParam(True, 3.0, 1000.0, True))
+    mu: ActionParam = param(default_factory=lambda: ActionParam(False, 2.0, 60.0, False))
+
+    def check(self, where: str) -> None:
+        if self.gamma.hi > 1.0:
+            raise ConfigError(f"{where}.gamma.hi = {self.gamma.hi} is out of range: allowed 0 < hi <= 1")
+
+    def learned(self) -> list[str]:
+        return [n for n in ("gamma", "chi2_threshold", "mu") if getattr(self, n).learn]
+
+
+REWARD_KINDS = ("relative_log", "log_error")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward per decision interval (see the env docstring for the formulas)."""
+
+    kind: str = param("relative_log", choices=REWARD_KINDS, doc="relative_log: log10 error vs the paper policy; log_error: -log10 error")
+    clip: float = param(5.0, lo=0.0, lo_open=True, hi=100.0, doc="|reward| bound of the error term")
+    error_floor_deg: float = param(1e-3, lo=1e-9, hi=1.0, doc="[deg] errors below this count as this (log terms)")
+    divergence_penalty: float = param(-20.0, lo=-1e4, hi=0.0, doc="reward of a step on which the filter diverges")
+    nees_weight: float = param(0.0, lo=0.0, hi=100.0, doc="weight of -|log10(NEES / 3)|")
+    mag_bias_weight: float = param(0.0, lo=0.0, hi=100.0, doc="weight of -log10(1 + RMS magnetometer-bias error / 10 nT)")
+
+
+@dataclass(frozen=True)
+class FaultDistribution:
+    """How faults are drawn for an episode (one fault at most)."""
+
+    probability: float = param(0.6, lo=0.0, hi=1.0, doc="chance that an episode has a fault")
+    kinds: tuple[str, ...] = param(("mag_bias_step", "mag_drift", "mag_noise", "mag_spikes", "mag_stuck"), choices=FAULT_KINDS)
+    axes: tuple[str, ...] = param(("x", "y", "z"), choices=AXES)
+    start_fraction: tuple[float, ...] = param((0.4, 0.8), lo=0.0, hi=1.0, length=2, doc="fault start as a fraction of the episode")
+    duration_s: tuple[float, ...] = param((50.0, 500.0), lo=1.0, length=2, doc="[s] log-uniform")
+    bias_step_nT: tuple[float, ...] = param((2000.0, 30000.0), lo=0.0, length=2, doc="[nT] log-uniform, random sign")
+    drift_nT_s: tuple[float, ...] = param((10.0, 200.0), lo=0.0, length=2, doc="[nT/s] log-uniform, random sign")
+    noise_nT: tuple[float, ...] = param((1000.0, 10000.0), lo=0.0, length=2, doc="[nT] log-uniform")
+    spike_nT: tuple[float, ...] = param((3000.0, 30000.0), lo=0.0, length=2, doc="[nT] log-uniform")
+    scale: tuple[float, ...] = param((0.05, 0.5), lo=0.0, length=2, doc="[-] log-uniform, random sign")
+    gyro_bias_step_deg_h: tuple[float, ...] = param((1.0, 20.0), lo=0.0, length=2, doc="[deg/h] log-uniform, random sign")
+
+    def check(self, where: str) -> None:
+        for name in ("start_fraction", "duration_s", "bias_step_nT", "drift_nT_s", "noise_nT", "spike_nT", "scale", "gyro_bias_step_deg_h"):
+            a, b = getattr(self, name)
+            if a > b:
+                raise ConfigError(f"{where}.{name} = [{a}, {b}] must have lo <= hi")
+        if not self.kinds:
+            raise ConfigError(f"{where}.kinds must name at least one of {list(FAULT_KINDS)}")
+
+
+@dataclass(frozen=True)
+class ScenarioDistribution:
+    """Per-episode randomisation around the base scenario (ranges are [lo, hi], uniform unless noted)."""
+
+    orbits: tuple[OrbitParams, ...] = param(
+        default_factory=lambda: (
+            OrbitParams(),
+            OrbitParams(altitude_km=450.0, inclination_deg=51.6, raan_deg=120.0),
+            OrbitParams(altitude_km=700.0, inclination_deg=98.2, raan_deg=240.0),
+            OrbitParams(altitude_km=600.0, inclination_deg=75.0, raan_deg=60.0, epoch="2024-06-01T00:00:00"),
+        ),
+        doc="orbits drawn uniformly; a short list keeps the field cache warm",
+    )
+    initial_error_deg: tuple[float, ...] = param((0.0, 40.0), lo=0.0, hi=180.0, length=2, doc="[deg] per axis, random sign")
+    mag_bias_nT: tuple[float, ...] = param((0.0, 5000.0), lo=0.0, length=2, doc="[nT] per axis, random sign")
+    mag_sigma_nT: tuple[float, ...] = param((150.0, 600.0), lo=0.0, lo_open=True, length=2, doc="[nT] log-uniform")
+    gyro_noise_scale: tuple[float, ...] = param((0.3, 3.0), lo=0.0, lo_open=True, length=2, doc="factor on sigma_v and sigma_u, log-uniform")
+    gyro_bias_deg_h: tuple[float, ...] = param((0.0, 1.0), lo=0.0, length=2, doc="[deg/h] per axis, random sign")
+    tumble_rad_s: tuple[float, ...] = param((0.0, 0.003), lo=0.0, hi=1.0, length=2, doc="[rad/s] per axis on top of the base rate, random sign")
+    faults: FaultDistribution = param(default_factory=FaultDistribution)
+
+    def check(self, where: str) -> None:
+        if not self.orbits:
+            raise ConfigError(f"{where}.orbits must hold at least one orbit")
+        for name in ("initial_error_deg", "mag_bias_nT", "mag_sigma_nT", "gyro_noise_scale", "gyro_bias_deg_h", "tumble_rad_s"):
+            a, b = getattr(self, name)
+            if a > b:
+                raise ConfigError(f"{where}.{name} = [{a}, {b}] must have lo <= hi")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything one environment needs."""
+
+    scenario: ScenarioConfig = param(default_factory=ScenarioConfig, doc="base scenario (duration set by episode_duration_s)")
+    filter: FilterConfig = param(default_factory=FilterConfig)
+    randomize: ScenarioDistribution | None = param(default_factory=ScenarioDistribution, doc="null: the base scenario every episode")
+    episode_duration_s: float = param(10000.0, lo=1.0, hi=1e6, doc="[s] simulated time per episode")
+    decision_interval_s: float = param(50.0, lo=1.0, hi=1e5, doc="[s] filter time per env step")
+    filter_knows_mag_sigma: bool = param(True, doc="the filter's R uses the episode's true magnetometer noise")
+    action: ActionConfig = param(default_factory=ActionConfig)
+    reward: RewardConfig = param(default_factory=RewardConfig)
+    record: bool = param(False, doc="keep per-step filter records of the episode (evaluation)")
+
+    def check(self, where: str) -> None:
+        dt = self.scenario.dt_s
+        for name in ("episode_duration_s", "decision_interval_s"):
+            v = getattr(self, name) / dt
+            if abs(v - round(v)) > 1e-9 * max(1.0, v):
+                raise ConfigError(f"{where}.{name} = {getattr(self, name)} must be a whole number of scenario.dt_s = {dt}")
+        if self.decision_interval_s > self.episode_duration_s:
+            raise ConfigError(
+                f"{where}.decision_interval_s = {self.decision_interval_s} is out of range: allowed "
+                f"decision_interval_s <= episode_duration_s = {self.episode_duration_s}"
+            )
+        if self.action.mu.learn and self.action.mu.hi > self.filter.mu_max:
+            raise ConfigError(f"{where}.action.mu.hi = {self.action.mu.hi} is out of range: allowed <= filter.mu_max = {self.filter.mu_max}")
+
+    @property
+    def interval_steps(self) -> int:
+        return int(round(self.decision_interval_s / self.scenario.dt_s))
+
+    @property
+    def max_episode_steps(self) -> int:
+        """Env steps per episode: ceil(episode duration / decision interval)."""
+        return int(math.ceil(self.episode_duration_s / self.decision_interval_s - 1e-9))
+
+    @property
+    def n_samples(self) -> int:
+        return int(round(self.episode_duration_s / self.scenario.dt_s))
+
+
+def env_config_from(config: EnvConfig | dict | str | None, **overrides) -> EnvConfig:
+    """An :class:`EnvConfig` from an instance, a mapping, a YAML path or None (defaults).
+
+    ``overrides`` replace top-level fields (e.g. ``decision_interval_s=20``), validated.
+    """
+    from raukf_gym.config import read_yaml
+    from raukf_gym.validation import to_mapping
+
+    if config is None:
+        data: dict = {}
+    elif isinstance(config, EnvConfig):
+        data = to_mapping(config)
+    elif isinstance(config, str):
+        data = dict(read_yaml(config))
+    elif isinstance(config, dict):
+        data = dict(config)
+    else:
+        raise ConfigError(f"env config must be an EnvConfig, a mapping or a YAML path, got {type(config).__name__}")
+    data.update({k: (to_mapping(v) if dataclasses.is_dataclass(v) else v) for k, v in overrides.items()})
+    return from_mapping(EnvConfig, data, "env")
+
+
+def paper_env_config(fault: bool = False, **overrides) -> EnvConfig:
+    """The paper scenario (no randomisation, 40000 s), nominal or with the paper's fault."""
+    from raukf_gym.config import load_config
+    from raukf_gym.validation import to_mapping
+
+    exp = load_config()
+    faults = exp.benchmark.scenarios["fault"].faults if fault else ()
+    sc = dataclasses.replace(exp.scenario, faults=faults)
+    base = {
+        "scenario": to_mapping(sc),
+        "filter": to_mapping(exp.filter),
+        "randomize": None,
+        "episode_duration_s": exp.scenario.duration_s,
+        "decision_interval_s": 100.0,
+        "filter_knows_mag_sigma": True,
+    }
+    base.update({k: (to_mapping(v) if dataclasses.is_dataclass(v) else v) for k, v in overrides.items()})
+    return from_mapping(EnvConfig, base, "env")
+
+
+def draw_scenario(cfg: EnvConfig, rng: np.random.Generator) -> ScenarioConfig:
+    """One episode's scenario: the base scenario randomised by ``cfg.randomize`` with ``rng``."""
+    base = dataclasses.replace(cfg.scenario, duration_s=cfg.episode_duration_s)
+    d = cfg.randomize
+    if d is None:
+        return base
+
+    def uni(r):
+        return float(rng.uniform(r[0], r[1]))
+
+    def logu(r):
+        return float(np.exp(rng.uniform(np.log(r[0]), np.log(r[1])))) if r[0] > 0 else uni(r)
+
+    def signed(r, n=3):
+        return tuple(float(v) for v in rng.choice([-1.0, 1.0], n) * rng.uniform(r[0], r[1], n))
+
+    orbit = d.orbits[int(rng.integers(len(d.orbits)))]
+    err = signed(d.initial_error_deg)
+    scale = logu(d.gyro_noise_scale)
+    w0 = tuple(float(a + b) for a, b in zip(base.spacecraft.initial_rate_rad_s, signed(d.tumble_rad_s)))
+    sc = dataclasses.replace(
+        base,
+        orbit=orbit,
+        spacecraft=dataclasses.replace(base.spacecraft, initial_rate_rad_s=w0),
+        gyro=dataclasses.replace(
+            base.gyro,
+            sigma_v_rad_s05=base.gyro.sigma_v_rad_s05 * scale,
+            sigma_u_rad_s15=base.gyro.sigma_u_rad_s15 * scale,
+            initial_bias_deg_h=signed(d.gyro_bias_deg_h),
+        ),
+        magnetometer=dataclasses.replace(base.magnetometer, sigma_nT=logu(d.mag_sigma_nT), bias_nT=signed(d.mag_bias_nT)),
+        initial_error=dataclasses.replace(base.initial_error, roll_deg=err[0], pitch_deg=err[1], yaw_deg=err[2]),
+        faults=(),
+    )
+    f = d.faults
+    if rng.random() < f.probability:
+        kind = f.kinds[int(rng.integers(len(f.kinds)))]
+        axis = f.axes[int(rng.integers(len(f.axes)))]
+        t0 = uni(f.start_fraction) * cfg.episode_duration_s
+        dur = logu(f.duration_s)
+        sign = float(rng.choice([-1.0, 1.0]))
+        size = {
+            "mag_bias_step": sign * logu(f.bias_step_nT),
+            "mag_drift": sign * logu(f.drift_nT_s),
+            "mag_noise": logu(f.noise_nT),
+            "mag_spikes": logu(f.spike_nT),
+            "mag_scale": sign * logu(f.scale),
+            "gyro_bias_step": sign * logu(f.gyro_bias_step_deg_h),
+        }.get(kind, 0.0)
+        t0 = min(round(t0 / base.dt_s) * base.dt_s, cfg.episode_duration_s - base.dt_s)
+        sc = dataclasses.replace(sc, faults=(FaultConfig(kind=kind, axis=axis, t_start_s=t0, duration_s=dur, size=size),))
+    return sc

@@ -1,0 +1,188 @@
+"""The Gymnasium environment: an agent sets the RAUKF's adaptation parameters online."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from raukf_gym.envs.config import EnvConfig, draw_scenario, env_config_from, paper_env_config
+from raukf_gym.envs.core import OBS_HIGH, OBS_LOW, OBS_SPEC, EnvCore
+
+
+def _obs_table() -> str:
+    rows = ["| Num | Observation | Min | Max | Meaning and normalisation |", "|---|---|---|---|---|"]
+    for i, (name, lo, hi, doc) in enumerate(OBS_SPEC):
+        rows.append(f"| {i} | {name} | {lo:g} | {hi:g} | {doc} |")
+    return "\n    ".join(rows)
+
+
+class RAUKFEnv(gym.Env):
+    """## Description
+
+    A nanosatellite estimates its attitude with a Robust Adaptive Unscented Kalman Filter
+    (USQUE with magnetometer bias, gyro-driven; Soken & Sakai). The RAUKF adapts its process
+    noise Q with a low-pass factor gamma and scales its measurement noise R when a chi-square
+    fault test exceeds a threshold. The agent sets gamma and the threshold (optionally the window
+    length mu) every decision interval; the filter then runs ``decision_interval_s`` of 1 s
+    samples. The truth (orbit, IGRF-14 field, rigid-body attitude, gyro, magnetometer, faults)
+    is generated for the whole episode at reset and never depends on the agent.
+
+    ``raukf_gym/RAUKF-v0`` draws a scenario per episode (orbit, initial errors, biases, noise
+    levels, one fault from the fault library with random type, axis, time and size; see
+    :class:`raukf_gym.envs.config.ScenarioDistribution`). ``raukf_gym/RAUKFPaper-v0`` is the
+    paper scenario (40000 s); ``fault=True`` (make kwarg) or ``reset(options={"fault": True})``
+    adds the paper's fault. With the paper policy it reproduces ``raukf-gym benchmark`` exactly
+    for the same seed.
+
+    ## Action Space
+
+    ``Box(-1, 1, (k,), float32)``, one entry per learned parameter, in this order:
+
+    | Num | Action | -1 | +1 | Mapping |
+    |---|---|---|---|---|
+    | 0 | gamma (Q low-pass factor, eq. 1) | 1e-4 | 1 | log scale |
+    | 1 | chi2_threshold (fault test, eq. 11) | 3 | 1000 | log scale |
+    | (2) | mu (R window, eq. 5; off by default) | 2 | 60 | linear, rounded |
+
+    Ranges and which entries are learned come from ``EnvConfig.action``; a parameter that is not
+    learned stays at the filter config value (paper: gamma 0.01, threshold 11.34, mu 15) and is
+    left out of the action. Values outside [-1, 1] are clipped; NaN or inf raise ``ValueError``
+    naming the entry.
+
+    ## Observation Space
+
+    ``Box(low, high, (20,), float32)``, only what a flight computer has (no truth); every entry
+    is clipped to its bounds:
+
+    OBS_TABLE
+
+    ## Rewards
+
+    Per decision interval with learner errors ``e_k`` [deg] and the paper-policy RAUKF errors
+    ``e_k^ref`` on the same trajectory (run in the same compiled batch), floored at
+    ``error_floor_deg`` (1e-3):
+
+    - ``relative_log`` (default): ``r = clip(mean_k log10 e_k^ref - mean_k log10 e_k, -5, 5)``.
+      Positive when the agent beats the paper settings; the scenario's own difficulty (and the
+      30 deg start-up transient) cancels out.
+    - ``log_error``: ``r = clip(-mean_k log10 e_k, -5, 5)``.
+
+    Optional terms: ``- nees_weight |log10(mean NEES / 3)|`` and
+    ``- mag_bias_weight log10(1 + RMS |b_m error| / 10 nT)``, each capped at 6.
+    A step on which the filter diverges returns ``divergence_penalty`` (-20). Every reward is
+    finite and bounded.
+
+    ## Starting State
+
+    A new truth trajectory (seeded by ``np_random``; the paper env uses the reset seed itself as
+    the trajectory seed) and a filter at the scenario's initial attitude error, zero bias
+    estimates, the configured P0 and the paper's initial (mistuned) Q; the parameters in force are
+    the filter config's until the first action.
+
+    ## Episode End
+
+    - Termination: the learner filter diverged (a failed Cholesky after jitter, or a non-finite
+      state).
+    - Truncation: the episode's simulated time is used up (``max_episode_steps`` =
+      ``episode_duration_s / decision_interval_s``, 200 for RAUKF-v0, 400 for RAUKFPaper-v0).
+
+    ## Info
+
+    ``t_s``, ``attitude_error_deg`` (end of interval), ``attitude_rmse_deg`` (interval),
+    ``reference_attitude_rmse_deg``, ``mag_bias_error_nT (3,)``, ``gyro_bias_error_deg_h (3,)``,
+    ``nis_mean``, ``nees_mean``, ``fault_active`` (truth), ``fault_detected``, ``q_diag (9,)``,
+    ``gamma``, ``chi2_threshold``, ``mu``, ``diverged``.
+
+    ## Arguments
+
+    ``gymnasium.make("raukf_gym/RAUKF-v0", config=None, render_mode=None, **overrides)``:
+    ``config`` is an :class:`EnvConfig`, a mapping or a YAML path; ``overrides`` replace
+    top-level fields (``decision_interval_s=20``, ``record=True``, ...). ``RAUKFPaper-v0`` also
+    takes ``fault``. ``render_mode="rgb_array"`` renders the error history.
+
+    ## Version History
+
+    - v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(self, config: EnvConfig | dict | str | None = None, render_mode: str | None = None, **overrides: Any):
+        self.cfg = env_config_from(config, **overrides)
+        self._setup(render_mode)
+
+    def _setup(self, render_mode: str | None) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} not in {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        self.core = EnvCore(self.cfg, 1, self._draw)
+        k = self.core.action_dim
+        if k == 0:
+            raise ValueError("env.action: at least one of gamma, chi2_threshold, mu must have learn: true")
+        self.action_space = spaces.Box(-1.0, 1.0, (k,), np.float32)
+        self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
+        self._needs_reset = True
+
+    def _draw(self, rng: np.random.Generator, options: dict):
+        return draw_scenario(self.cfg, rng)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.core.reset_slot(0, self.np_random, seed, options)
+        self._needs_reset = False
+        obs = self.core.observe(None)[0]
+        return obs, {"t_s": 0.0, "scenario": self.core.scenarios[0]}
+
+    def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step() (and after an episode ends)")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape not in (self.action_space.shape, (1,) + self.action_space.shape):
+            raise ValueError(f"action shape {a.shape} != {self.action_space.shape}")
+        obs, reward, term, trunc, info = self.core.step(a.reshape(1, -1))
+        if term[0] or trunc[0]:
+            self._needs_reset = True
+        return obs[0], float(reward[0]), bool(term[0]), bool(trunc[0]), {k: _scalar(v[0]) for k, v in info.items()}
+
+    def episode_records(self) -> np.ndarray:
+        """Per-step filter records of the current episode, ``(steps, kernel.N_REC)`` (needs ``record=True``)."""
+        return self.core.episode_records(0)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from raukf_gym.envs.render import error_history_frame
+
+        return error_history_frame(self.core.history[0], self.cfg)
+
+
+def _scalar(v):
+    v = np.asarray(v)
+    return v.item() if v.ndim == 0 else v
+
+
+class RAUKFPaperEnv(RAUKFEnv):
+    """The paper scenario (see :class:`RAUKFEnv`); ``fault`` picks the paper's fault by default."""
+
+    __doc__ = RAUKFEnv.__doc__
+
+    def __init__(self, fault: bool = False, config: EnvConfig | dict | str | None = None, render_mode: str | None = None, **overrides: Any):
+        from raukf_gym.config import load_config
+
+        self.fault = bool(fault)
+        self.cfg = env_config_from(config, **overrides) if config is not None else paper_env_config(False, **overrides)
+        self.paper_faults = load_config().benchmark.scenarios["fault"].faults
+        self._setup(render_mode)
+
+    def _draw(self, rng: np.random.Generator, options: dict):
+        sc = draw_scenario(self.cfg, rng)
+        fault = bool(options.get("fault", self.fault))
+        return dataclasses.replace(sc, faults=self.paper_faults if fault else ())
+
+
+RAUKFEnv.__doc__ = RAUKFEnv.__doc__.replace("OBS_TABLE", _obs_table())
+RAUKFPaperEnv.__doc__ = RAUKFEnv.__doc__
