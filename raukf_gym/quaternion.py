@@ -131,20 +131,20 @@ def propagate_quat(q, w, dt, out):
 @njit(cache=True, inline="always")
 def error_rotation_vector(q_est, q_true, out):
     """Rotation vector [rad] of ``dq = q_est (x) q_true^-1`` (body frame); returns the angle [rad]."""
-    dq = np.empty(4)
-    quat_mult_conj(q_est, q_true, dq)
-    if dq[3] < 0.0:
-        for i in range(4):
-            dq[i] = -dq[i]
-    vn = np.sqrt(dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2])
-    angle = 2.0 * np.arctan2(vn, dq[3])
-    if vn > 1e-300:
-        k = angle / vn
-    else:
-        k = 2.0
-    out[0] = k * dq[0]
-    out[1] = k * dq[1]
-    out[2] = k * dq[2]
+    q1, q2, q3, q4 = q_est[0], q_est[1], q_est[2], q_est[3]
+    p1, p2, p3, p4 = -q_true[0], -q_true[1], -q_true[2], q_true[3]
+    d1 = q4 * p1 + p4 * q1 - (q2 * p3 - q3 * p2)
+    d2 = q4 * p2 + p4 * q2 - (q3 * p1 - q1 * p3)
+    d3 = q4 * p3 + p4 * q3 - (q1 * p2 - q2 * p1)
+    d4 = q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3)
+    if d4 < 0.0:
+        d1, d2, d3, d4 = -d1, -d2, -d3, -d4
+    vn = np.sqrt(d1 * d1 + d2 * d2 + d3 * d3)
+    angle = 2.0 * np.arctan2(vn, d4)
+    k = angle / vn if vn > 1e-300 else 2.0
+    out[0] = k * d1
+    out[1] = k * d2
+    out[2] = k * d3
     return angle
 
 

@@ -23,32 +23,39 @@ from raukf_gym.validation import ConfigError, from_mapping, param
 class ActionParam:
     """One adaptation parameter: learned (part of the action) or fixed at the filter config value.
 
-    The action entry ``a`` in [-1, 1] maps to ``lo * (hi / lo) ** ((a + 1) / 2)`` (log scale) or
-    ``lo + (hi - lo) (a + 1) / 2`` (linear; mu is rounded to an integer).
+    Action ``a`` in [-1, 1] maps to the value piecewise around ``center`` (default: the filter
+    config's value, i.e. the paper's), so that ``a = 0`` is exactly the paper setting:
+
+    - log scale: ``center * (hi / center) ** a`` for ``a >= 0``, ``center * (lo / center) ** -a`` below;
+    - linear: ``center + a (hi - center)`` for ``a >= 0``, ``center + a (center - lo)`` below
+      (mu is rounded to an integer).
     """
 
     learn: bool = param(True, doc="part of the action (else fixed at the filter config value)")
     lo: float = param(1e-4, lo=0.0, lo_open=True, doc="value at action -1")
     hi: float = param(1.0, lo=0.0, lo_open=True, doc="value at action +1")
     log: bool = param(True, doc="log-scale mapping")
+    center: float | None = param(None, lo=0.0, lo_open=True, doc="value at action 0 (null: the filter config value)")
 
     def check(self, where: str) -> None:
         if not self.lo < self.hi:
             raise ConfigError(f"{where}: lo = {self.lo} must be < hi = {self.hi}")
+        if self.center is not None and not self.lo < self.center < self.hi:
+            raise ConfigError(f"{where}.center = {self.center} is out of range: allowed lo = {self.lo} < center < hi = {self.hi}")
 
-    def to_value(self, a: np.ndarray) -> np.ndarray:
-        u = (np.asarray(a, dtype=float) + 1.0) / 2.0
+    def to_value(self, a: np.ndarray, center: float) -> np.ndarray:
+        a = np.asarray(a, dtype=float)
+        c = self.center if self.center is not None else center
         if self.log:
-            return self.lo * (self.hi / self.lo) ** u
-        return self.lo + (self.hi - self.lo) * u
+            return np.where(a >= 0, c * (self.hi / c) ** np.abs(a), c * (self.lo / c) ** np.abs(a))
+        return np.where(a >= 0, c + a * (self.hi - c), c + a * (c - self.lo))
 
-    def to_action(self, value: np.ndarray | float) -> np.ndarray:
+    def to_action(self, value: np.ndarray | float, center: float) -> np.ndarray:
         v = np.asarray(value, dtype=float)
+        c = self.center if self.center is not None else center
         if self.log:
-            u = np.log(v / self.lo) / np.log(self.hi / self.lo)
-        else:
-            u = (v - self.lo) / (self.hi - self.lo)
-        return 2.0 * u - 1.0
+            return np.where(v >= c, np.log(v / c) / np.log(self.hi / c), -np.log(v / c) / np.log(self.lo / c))
+        return np.where(v >= c, (v - c) / (self.hi - c), (v - c) / (c - self.lo))
 
 
 @dataclass(frozen=True)
@@ -162,8 +169,21 @@ class EnvConfig:
                 f"{where}.decision_interval_s = {self.decision_interval_s} is out of range: allowed "
                 f"decision_interval_s <= episode_duration_s = {self.episode_duration_s}"
             )
+        for name, value in self.centers().items():
+            p = getattr(self.action, name)
+            if p.learn and not p.lo < value < p.hi:
+                raise ConfigError(
+                    f"{where}.action.{name}: the filter config value {value:g} (action 0) is out of range: "
+                    f"allowed lo = {p.lo:g} < value < hi = {p.hi:g}"
+                )
         if self.action.mu.learn and self.action.mu.hi > self.filter.mu_max:
             raise ConfigError(f"{where}.action.mu.hi = {self.action.mu.hi} is out of range: allowed <= filter.mu_max = {self.filter.mu_max}")
+
+    def centers(self) -> dict[str, float]:
+        """The value of each parameter at action 0: its ``center`` or the filter config value."""
+        f = self.filter
+        base = {"gamma": f.gamma, "chi2_threshold": f.chi2_threshold, "mu": float(f.mu)}
+        return {k: (getattr(self.action, k).center or v) for k, v in base.items()}
 
     @property
     def interval_steps(self) -> int:

@@ -18,10 +18,9 @@ from typing import Callable
 import numpy as np
 
 from raukf_gym.envs.config import EnvConfig, draw_scenario
+from raukf_gym.envs.post import I_G, I_REF_RMSE, I_RMSE, I_T, I_THR, INFO_LAYOUT, N_INFO, N_OBS, post_step
 from raukf_gym.filter import kernel as K
-from raukf_gym.filter.batch import BatchFilter
-from raukf_gym.metrics import RAD_S_TO_DEG_H
-from raukf_gym.quaternion import error_angles_batch
+from raukf_gym.filter.batch import VARIANTS, BatchFilter
 from raukf_gym.sim.scenario import ScenarioConfig
 from raukf_gym.sim.trajectory import Trajectory, generate_trajectory
 
@@ -50,7 +49,6 @@ OBS_SPEC = [
 ]
 OBS_LOW = np.array([o[1] for o in OBS_SPEC], dtype=np.float32)
 OBS_HIGH = np.array([o[2] for o in OBS_SPEC], dtype=np.float32)
-LOG10_180 = float(np.log10(180.0))
 
 ScenarioFn = Callable[[np.random.Generator, dict], ScenarioConfig]
 
@@ -92,6 +90,7 @@ class EnvCore:
         self.learner = np.arange(self.n)
         f = cfg.filter
         self.fixed = {"gamma": f.gamma, "chi2_threshold": f.chi2_threshold, "mu": float(f.mu)}
+        self.centers = cfg.centers()
         self.params = {k: np.full(self.n, v) for k, v in self.fixed.items()}
         P0, Q0 = f.initial_P(), f.initial_q.matrix()
         self.log_p0 = np.log10(np.diag(P0)).reshape(3, 3).mean(axis=1)
@@ -100,10 +99,26 @@ class EnvCore:
         self.scenarios: list[ScenarioConfig | None] = [None] * self.n
         self.records: list[list[np.ndarray]] = [[] for _ in range(self.n)]
         self.history: list[list[tuple]] = [[] for _ in range(self.n)]
+        a = cfg.action
+        self._act = np.array(
+            [[p.lo, p.hi, float(p.log), self.centers[k]] for k, p in (("gamma", a.gamma), ("chi2_threshold", a.chi2_threshold), ("mu", a.mu))]
+        )
+        self._obs_low = OBS_LOW.astype(np.float64)
+        self._obs_high = OBS_HIGH.astype(np.float64)
+        self._obs = np.zeros((self.n, N_OBS))
+        self._reward = np.zeros(self.n)
+        self._info = np.zeros((self.n, N_INFO))
+        self._zero_stats = np.zeros((n_f, K.N_STATS))
 
     # ------------------------------------------------------------------ reset
     def reset_slot(self, i: int, rng: np.random.Generator, seed: int | None, options: dict | None) -> None:
-        """Start a new episode in slot ``i``: draw its scenario with ``rng``, generate its truth."""
+        """Start a new episode in slot ``i``: draw its scenario with ``rng``, generate its truth.
+
+        ``options``: ``scenario`` (a :class:`ScenarioConfig` to use instead of a draw),
+        ``traj_seed`` (the truth's seed), ``variant`` (the learner's filter variant, default
+        ``raukf``; ``ukf``, ``aukf``, ``rukf`` and ``oracle`` serve the reference policies), and
+        for the paper env ``fault``.
+        """
         options = dict(options or {})
         sc = options.pop("scenario", None)
         if sc is None:
@@ -122,8 +137,12 @@ class EnvCore:
         for f in dataclasses.fields(Trajectory):
             getattr(self.traj, f.name)[i] = getattr(tr, f.name)[0]
         self.scenarios[i] = sc
+        variant = options.pop("variant", "raukf")
+        if variant not in VARIANTS:
+            raise ValueError(f"options['variant'] = {variant!r}: allowed {sorted(VARIANTS)}")
         idx = [i, self.n + i] if self.use_reference else [i]
-        self.bf.reset(idx, np.repeat(tr.q_BI_est0, len(idx), axis=0), "raukf", traj_idx=[i] * len(idx), scenario=sc)
+        variants = [variant, "raukf"] if self.use_reference else [variant]
+        self.bf.reset(idx, np.repeat(tr.q_BI_est0, len(idx), axis=0), variants, traj_idx=[i] * len(idx), scenario=sc)
         if self.cfg.filter_knows_mag_sigma:
             self.bf.R[idx] = np.eye(3) * sc.magnetometer.sigma_nT**2
         for k, v in self.fixed.items():
@@ -147,127 +166,66 @@ class EnvCore:
             raise ValueError(f"action[{where}{j}] ({self.learned[j]}) = {a[env, j]} is not finite")
         a = np.clip(a, -1.0, 1.0)
         for j, name in enumerate(self.learned):
-            v = getattr(self.cfg.action, name).to_value(a[:, j])
+            v = getattr(self.cfg.action, name).to_value(a[:, j], self.centers[name])
             self.params[name][:] = np.round(v) if name == "mu" else v
-        self.bf.set_params(
-            self.learner,
-            gamma=self.params["gamma"],
-            chi2_threshold=self.params["chi2_threshold"],
-            mu=self.params["mu"].astype(np.int64),
-        )
+        # ranges were validated with the config; write the settings without re-checking them
+        n = self.n
+        self.bf.gamma[:n] = self.params["gamma"]
+        self.bf.chi2_threshold[:n] = self.params["chi2_threshold"]
+        self.bf.mu[:n] = np.clip(self.params["mu"], 1, self.cfg.filter.mu_max).astype(np.int64)
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray):
-        """One decision interval for every slot. Returns obs, reward, terminated, truncated, info."""
+        """One decision interval for every slot. Returns obs, reward, terminated, truncated;
+        :meth:`info_dict` then gives the step's info."""
         self.apply_action(actions)
         out = self.bf.run(self.traj, self.interval, record=self.cfg.record)
-        st = out.stats
         self.env_step += 1
         if self.cfg.record:
             for i in range(self.n):
-                k = int(out.steps[i])
-                self.records[i].append(out.rec[i, :k].copy())
-        obs = self.observe(st[: self.n])
-        reward, info = self._reward_info(st)
+                self.records[i].append(out.rec[i, : int(out.steps[i])].copy())
+        obs, reward = self._post(out.stats, True)
         terminated = self.bf.diverged[: self.n].copy()
         truncated = ~terminated & ((self.env_step >= self.max_steps) | (self.bf.step[: self.n] >= self.n_samples))
+        f = self._info
         for i in range(self.n):
-            self.history[i].append(
-                (info["t_s"][i], info["attitude_rmse_deg"][i], info.get("reference_attitude_rmse_deg", info["attitude_rmse_deg"])[i],
-                 self.params["gamma"][i], self.params["chi2_threshold"][i])
-            )
-        return obs, reward, terminated, truncated, info
+            self.history[i].append((f[i, I_T], f[i, I_RMSE], f[i, I_REF_RMSE], f[i, I_G], f[i, I_THR]))
+        return obs, reward, terminated, truncated
 
-    def observe(self, st: np.ndarray | None) -> np.ndarray:
-        """Observation ``(n, len(OBS_SPEC))`` float32 from the interval statistics and the state.
+    def reset_observation(self) -> np.ndarray:
+        """Observations ``(n, N_OBS)`` before any interval: healthy defaults for the innovation
+        entries, the field magnitude of the first reading."""
+        obs, _ = self._post(self._zero_stats, False)
+        return obs
 
-        ``st=None`` (at reset, before any interval) gives the healthy defaults for the innovation
-        entries and the field magnitude of the first reading.
-        """
-        n = self.n
-        o = np.zeros((n, len(OBS_SPEC)))
-        if st is not None:
-            upd = np.maximum(st[:, K.ST_UPDATES], 1.0)
-            has = st[:, K.ST_UPDATES] > 0
-            nis_mean = st[:, K.ST_NIS_SUM] / upd
-            o[:, 0] = np.where(has, np.log10(np.maximum(nis_mean, 1e-12) / 3.0), 0.0)
-            o[:, 1] = np.where(has, np.log10(np.maximum(st[:, K.ST_NIS_MAX], 1e-12) / 3.0), 0.0)
-            o[:, 2] = st[:, K.ST_FLAGGED] / upd
-            mean = st[:, K.ST_NU_SUM : K.ST_NU_SUM + 3] / upd[:, None]
-            var = st[:, K.ST_NU_SQ : K.ST_NU_SQ + 3] / upd[:, None] - mean**2
-            o[:, 3:6] = mean
-            o[:, 6:9] = np.where(has[:, None], 0.5 * np.log10(np.maximum(var, 1e-12)), 0.0)
-            o[:, 19] = st[:, K.ST_BMAG_SUM] / upd / 50000.0
-        else:
-            k = self.bf.step[: n]
-            m = self.traj.mag_nT[np.arange(n), k]
-            o[:, 19] = np.nan_to_num(np.linalg.norm(m, axis=1)) / 50000.0
-        dP = np.diagonal(self.bf.P[:n], axis1=1, axis2=2)
-        dQ = np.diagonal(self.bf.Q[:n], axis1=1, axis2=2)
-        o[:, 9:12] = (np.log10(np.maximum(np.abs(dP), 1e-300)).reshape(n, 3, 3).mean(axis=2) - self.log_p0) / 10.0
-        o[:, 12:15] = (np.log10(np.maximum(dQ, 1e-300)).reshape(n, 3, 3).mean(axis=2) - self.log_q0) / 10.0
-        a = self.cfg.action
-        o[:, 15] = a.gamma.to_action(self.params["gamma"])
-        o[:, 16] = a.chi2_threshold.to_action(self.params["chi2_threshold"])
-        o[:, 17] = a.mu.to_action(self.params["mu"])
-        o[:, 18] = self.bf.step[:n] / self.n_samples
-        o = np.nan_to_num(o, nan=0.0, posinf=OBS_HIGH.max(), neginf=OBS_LOW.min())
-        return np.clip(o, OBS_LOW, OBS_HIGH).astype(np.float32)
-
-    def _mean_log_err(self, st: np.ndarray) -> np.ndarray:
-        steps = np.maximum(st[:, K.ST_STEPS], 1.0)
-        return np.where(st[:, K.ST_STEPS] > 0, st[:, K.ST_LOG_ERR_SUM] / steps, LOG10_180)
-
-    def _reward_info(self, st_all: np.ndarray):
-        n = self.n
-        rw = self.cfg.reward
-        st = st_all[:n]
-        steps = np.maximum(st[:, K.ST_STEPS], 1.0)
-        diverged = self.bf.diverged[:n]
-        agent_log = self._mean_log_err(st)
-        info: dict[str, np.ndarray] = {}
-        if self.use_reference:
-            ref = st_all[n:]
-            ref_log = np.where(self.bf.diverged[n:], LOG10_180, self._mean_log_err(ref))
-            err_term = np.clip(ref_log - agent_log, -rw.clip, rw.clip)
-            info["reference_attitude_rmse_deg"] = np.sqrt(ref[:, K.ST_ERR_SQ_SUM] / np.maximum(ref[:, K.ST_STEPS], 1.0))
-        else:
-            err_term = np.clip(-agent_log, -rw.clip, rw.clip)
-        reward = err_term.copy()
-        if rw.nees_weight > 0:
-            nees = st[:, K.ST_NEES_SUM] / steps
-            reward -= rw.nees_weight * np.minimum(np.abs(np.log10(np.maximum(nees, 1e-6) / 3.0)), 6.0)
-        if rw.mag_bias_weight > 0:
-            mb = np.sqrt(st[:, K.ST_MB_ERR_SQ_SUM] / steps)
-            reward -= rw.mag_bias_weight * np.minimum(np.log10(1.0 + mb / 10.0), 6.0)
-        reward = np.where(diverged, rw.divergence_penalty, reward)
-        reward = np.nan_to_num(reward, nan=rw.divergence_penalty)
-
-        # end-of-interval errors against the truth (what a user inspects; the agent never sees it)
-        rows = np.arange(n)
-        k = self.bf.step[:n]
-        ang = np.empty(n)
-        rv = np.empty((n, 3))
-        error_angles_batch(self.bf.q_hat[:n], self.traj.q_BI_true[rows, k], ang, rv)
-        lo = np.maximum(k - self.interval, 0)
-        fault_active = np.array([self.traj.fault_mask[i, lo[i] + 1 : k[i] + 1].any() for i in range(n)])
-        info.update(
-            t_s=k * self.cfg.scenario.dt_s,
-            attitude_error_deg=np.degrees(ang),
-            attitude_rmse_deg=np.sqrt(st[:, K.ST_ERR_SQ_SUM] / steps),
-            mag_bias_error_nT=self.bf.bm[:n] - self.traj.mag_bias_true_nT,
-            gyro_bias_error_deg_h=(self.bf.beta[:n] - self.traj.gyro_bias_true_rad_s[rows, k]) * RAD_S_TO_DEG_H,
-            nis_mean=st[:, K.ST_NIS_SUM] / np.maximum(st[:, K.ST_UPDATES], 1.0),
-            nees_mean=st[:, K.ST_NEES_SUM] / steps,
-            fault_active=fault_active,
-            fault_detected=st[:, K.ST_FLAGGED] > 0,
-            q_diag=np.diagonal(self.bf.Q[:n], axis1=1, axis2=2).copy(),
-            gamma=self.params["gamma"].copy(),
-            chi2_threshold=self.params["chi2_threshold"].copy(),
-            mu=self.params["mu"].copy(),
-            diverged=diverged.copy(),
+    def _post(self, stats: np.ndarray, have_stats: bool):
+        cfg = self.cfg
+        rw = cfg.reward
+        tr = self.traj
+        post_step(
+            stats, self.n, have_stats, self.use_reference,
+            self.bf.P, self.bf.Q, self.bf.q_hat, self.bf.beta, self.bf.bm, self.bf.step, self.bf.diverged,
+            tr.q_BI_true, tr.gyro_bias_true_rad_s, tr.mag_bias_true_nT, tr.fault_mask, tr.mag_nT,
+            self.params["gamma"], self.params["chi2_threshold"], self.params["mu"], self._act, self.log_p0, self.log_q0,
+            float(self.n_samples), self.interval, cfg.scenario.dt_s,
+            rw.clip, rw.nees_weight, rw.mag_bias_weight, rw.divergence_penalty,
+            self._obs_low, self._obs_high, self._obs, self._reward, self._info,
         )
-        return reward.astype(np.float64), info
+        return self._obs.astype(np.float32), self._reward.copy()
+
+    def info_dict(self, i: int | None = None) -> dict:
+        """The last step's info: arrays over slots, or Python values of slot ``i``."""
+        f = self._info
+        out = {}
+        for name, (c, w, kind) in INFO_LAYOUT.items():
+            if i is None:
+                v = f[:, c] if w == 1 else f[:, c : c + w]
+                out[name] = v.astype(bool) if kind == "b" else v.copy()
+            elif w == 1:
+                out[name] = bool(f[i, c]) if kind == "b" else float(f[i, c])
+            else:
+                out[name] = f[i, c : c + w].copy()
+        return out
 
     # ------------------------------------------------------------------ evaluation helpers
     def episode_records(self, i: int = 0) -> np.ndarray:

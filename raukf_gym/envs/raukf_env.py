@@ -42,16 +42,17 @@ class RAUKFEnv(gym.Env):
 
     ``Box(-1, 1, (k,), float32)``, one entry per learned parameter, in this order:
 
-    | Num | Action | -1 | +1 | Mapping |
-    |---|---|---|---|---|
-    | 0 | gamma (Q low-pass factor, eq. 1) | 1e-4 | 1 | log scale |
-    | 1 | chi2_threshold (fault test, eq. 11) | 3 | 1000 | log scale |
-    | (2) | mu (R window, eq. 5; off by default) | 2 | 60 | linear, rounded |
+    | Num | Action | -1 | 0 | +1 | Mapping |
+    |---|---|---|---|---|---|
+    | 0 | gamma (Q low-pass factor, eq. 1) | 1e-4 | 0.01 | 1 | log scale on each side of 0 |
+    | 1 | chi2_threshold (fault test, eq. 11) | 3 | 11.34 | 1000 | log scale on each side of 0 |
+    | (2) | mu (R window, eq. 5; off by default) | 2 | 15 | 60 | linear on each side, rounded |
 
-    Ranges and which entries are learned come from ``EnvConfig.action``; a parameter that is not
-    learned stays at the filter config value (paper: gamma 0.01, threshold 11.34, mu 15) and is
-    left out of the action. Values outside [-1, 1] are clipped; NaN or inf raise ``ValueError``
-    naming the entry.
+    Action 0 is exactly the paper setting (the filter config's gamma, threshold and mu), so a
+    policy that outputs zeros is the paper policy and a fresh Gaussian policy starts around it.
+    Ranges, centres and which entries are learned come from ``EnvConfig.action``; a parameter that
+    is not learned stays at the filter config value and is left out of the action. Values outside
+    [-1, 1] are clipped; NaN or inf raise ``ValueError`` naming the entry.
 
     ## Observation Space
 
@@ -134,7 +135,7 @@ class RAUKFEnv(gym.Env):
         super().reset(seed=seed)
         self.core.reset_slot(0, self.np_random, seed, options)
         self._needs_reset = False
-        obs = self.core.observe(None)[0]
+        obs = self.core.reset_observation()[0]
         return obs, {"t_s": 0.0, "scenario": self.core.scenarios[0]}
 
     def step(self, action):
@@ -143,10 +144,10 @@ class RAUKFEnv(gym.Env):
         a = np.asarray(action, dtype=np.float64)
         if a.shape not in (self.action_space.shape, (1,) + self.action_space.shape):
             raise ValueError(f"action shape {a.shape} != {self.action_space.shape}")
-        obs, reward, term, trunc, info = self.core.step(a.reshape(1, -1))
+        obs, reward, term, trunc = self.core.step(a.reshape(1, -1))
         if term[0] or trunc[0]:
             self._needs_reset = True
-        return obs[0], float(reward[0]), bool(term[0]), bool(trunc[0]), {k: _scalar(v[0]) for k, v in info.items()}
+        return obs[0], float(reward[0]), bool(term[0]), bool(trunc[0]), self.core.info_dict(0)
 
     def episode_records(self) -> np.ndarray:
         """Per-step filter records of the current episode, ``(steps, kernel.N_REC)`` (needs ``record=True``)."""
@@ -158,11 +159,6 @@ class RAUKFEnv(gym.Env):
         from raukf_gym.envs.render import error_history_frame
 
         return error_history_frame(self.core.history[0], self.cfg)
-
-
-def _scalar(v):
-    v = np.asarray(v)
-    return v.item() if v.ndim == 0 else v
 
 
 class RAUKFPaperEnv(RAUKFEnv):

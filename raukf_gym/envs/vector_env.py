@@ -80,14 +80,15 @@ class RAUKFVectorEnv(VectorEnv):
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
             self.core.reset_slot(int(i), self._rngs[i], seeds[i], options)
         self._needs_reset = False
-        obs = self.core.observe(None)
+        obs = self.core.reset_observation()
         info = {"t_s": np.zeros(self.num_envs), "_t_s": mask.copy()}
         return obs, info
 
     def step(self, actions):
         if self._needs_reset:
             raise RuntimeError("call reset() before step()")
-        obs, reward, term, trunc, info = self.core.step(np.asarray(actions, dtype=np.float64))
+        obs, reward, term, trunc = self.core.step(np.asarray(actions, dtype=np.float64))
+        info = self.core.info_dict()
         all_true = np.ones(self.num_envs, dtype=bool)
         infos: dict[str, Any] = {}
         for k, v in info.items():
@@ -104,7 +105,7 @@ class RAUKFVectorEnv(VectorEnv):
             infos["_final_info"] = done.copy()
             for i in np.flatnonzero(done):
                 self.core.reset_slot(int(i), self._rngs[i], None, None)
-            fresh = self.core.observe(None)
+            fresh = self.core.reset_observation()
             obs = np.where(done[:, None], fresh, obs)
         return obs, reward, term, trunc, infos
 

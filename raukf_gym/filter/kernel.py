@@ -380,14 +380,19 @@ def run_batch(
                     sgn = -1.0
                     ci = s - 1 - n
                 for i in range(3):
-                    dpv[i] = sgn * L[i, ci]
-                for i in range(3):
                     chi[3 + i, s] = beta[b, i] + sgn * L[3 + i, ci]
                     chi[6 + i, s] = bm[b, i] + sgn * L[6 + i, ci]
-                grp_to_quat(dpv, dq)
-                quat_mult(dq, qh, qa)
-                # Columns 6-8 of the lower factor have no gyro-bias entries: those points share
-                # the mean point's rate and so its rotation quaternion qrot0.
+                # L is lower triangular: columns 3-8 have no attitude entries (those points keep
+                # q_hat) and columns 6-8 no gyro-bias entries (they share the mean point's rate and
+                # rotation qrot0). Skipping that work changes no bit of the result.
+                if s > 0 and ci < 3:
+                    for i in range(3):
+                        dpv[i] = sgn * L[i, ci]
+                    grp_to_quat(dpv, dq)
+                    quat_mult(dq, qh, qa)
+                else:
+                    for i in range(4):
+                        qa[i] = qh[i]
                 if s == 0:
                     for i in range(3):
                         wv[i] = gyro[t, k, i] - chi[3 + i, s]
@@ -407,10 +412,10 @@ def run_batch(
             for i in range(4):
                 q0p[i] = qs[0, i]
             for s in range(N_SIGMA):
-                if s == 0:
-                    chi[0, 0] = 0.0
-                    chi[1, 0] = 0.0
-                    chi[2, 0] = 0.0
+                if s == 0 or (s - 1) % n >= 6:  # same attitude as the mean point: dp = 0 exactly
+                    chi[0, s] = 0.0
+                    chi[1, s] = 0.0
+                    chi[2, s] = 0.0
                 else:
                     for i in range(4):
                         qa[i] = qs[s, i]

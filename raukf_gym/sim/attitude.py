@@ -15,11 +15,24 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from raukf_gym.sim.orbit import MU_EARTH_KM3_S2, position_eci_km
+from raukf_gym.sim.orbit import MU_EARTH_KM3_S2
+
+
+@njit(cache=True, inline="always")
+def _position(t, orbit_p, trig, out):
+    """Circular-orbit position [km] at ``t`` with the constant angle terms precomputed in ``trig``
+    (cos i, sin i, cos RAAN, sin RAAN); same formula as :func:`raukf_gym.sim.orbit.position_eci_km`."""
+    u = orbit_p[4] + orbit_p[1] * t
+    cu = np.cos(u)
+    su = np.sin(u)
+    r = orbit_p[0]
+    out[0] = r * (trig[2] * cu - trig[3] * su * trig[0])
+    out[1] = r * (trig[3] * cu + trig[2] * su * trig[0])
+    out[2] = r * (su * trig[1])
 
 
 @njit(cache=True)
-def _derivs(q, w, J, t, orbit_p, gg, dq, dw):
+def _derivs(q, w, J, r, gg, dq, dw):
     # dq = 1/2 [w; 0] (x) q
     q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
     w1, w2, w3 = w[0], w[1], w[2]
@@ -32,8 +45,6 @@ def _derivs(q, w, J, t, orbit_p, gg, dq, dw):
     t2 = -(w3 * Jw1 - w1 * Jw3)
     t3 = -(w1 * Jw2 - w2 * Jw1)
     if gg:
-        r = np.empty(3)
-        position_eci_km(t, orbit_p[0], orbit_p[1], orbit_p[2], orbit_p[3], orbit_p[4], r)
         rn = np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
         # n_B = A(q) r / |r| with A(q) as in raukf_gym.quaternion.rotate
         d = q4 * q4 - (q1 * q1 + q2 * q2 + q3 * q3)
@@ -77,6 +88,11 @@ def integrate_attitude(q0, w0, J, dt, n_steps, substeps, orbit_p, gg, q_out, w_o
     k4w = np.empty(3)
     qs = np.empty(4)
     ws = np.empty(3)
+    trig = np.array([np.cos(orbit_p[2]), np.sin(orbit_p[2]), np.cos(orbit_p[3]), np.sin(orbit_p[3])])
+    r0 = np.empty(3)
+    rh = np.empty(3)
+    r1 = np.empty(3)
+    _position(0.0, orbit_p, trig, r0)
     for i in range(4):
         q_out[0, i] = q[i]
     for i in range(3):
@@ -87,24 +103,27 @@ def integrate_attitude(q0, w0, J, dt, n_steps, substeps, orbit_p, gg, q_out, w_o
         acc2 = 0.0
         for s in range(substeps):
             t = k * dt + s * h
-            _derivs(q, w, J, t, orbit_p, gg, k1q, k1w)
+            if gg:
+                _position(t + 0.5 * h, orbit_p, trig, rh)
+                _position(t + h, orbit_p, trig, r1)
+            _derivs(q, w, J, r0, gg, k1q, k1w)
             for i in range(4):
                 qs[i] = q[i] + 0.5 * h * k1q[i]
             for i in range(3):
                 ws[i] = w[i] + 0.5 * h * k1w[i]
-            _derivs(qs, ws, J, t + 0.5 * h, orbit_p, gg, k2q, k2w)
+            _derivs(qs, ws, J, rh, gg, k2q, k2w)
             w2a, w2b, w2c = ws[0], ws[1], ws[2]
             for i in range(4):
                 qs[i] = q[i] + 0.5 * h * k2q[i]
             for i in range(3):
                 ws[i] = w[i] + 0.5 * h * k2w[i]
-            _derivs(qs, ws, J, t + 0.5 * h, orbit_p, gg, k3q, k3w)
+            _derivs(qs, ws, J, rh, gg, k3q, k3w)
             w3a, w3b, w3c = ws[0], ws[1], ws[2]
             for i in range(4):
                 qs[i] = q[i] + h * k3q[i]
             for i in range(3):
                 ws[i] = w[i] + h * k3w[i]
-            _derivs(qs, ws, J, t + h, orbit_p, gg, k4q, k4w)
+            _derivs(qs, ws, J, r1, gg, k4q, k4w)
             wn0 = w[0] + h / 6.0 * (k1w[0] + 2.0 * k2w[0] + 2.0 * k3w[0] + k4w[0])
             wn1 = w[1] + h / 6.0 * (k1w[1] + 2.0 * k2w[1] + 2.0 * k3w[1] + k4w[1])
             wn2 = w[2] + h / 6.0 * (k1w[2] + 2.0 * k2w[2] + 2.0 * k3w[2] + k4w[2])
@@ -117,6 +136,8 @@ def integrate_attitude(q0, w0, J, dt, n_steps, substeps, orbit_p, gg, q_out, w_o
             w[0] = wn0
             w[1] = wn1
             w[2] = wn2
+            for i in range(3):
+                r0[i] = r1[i]
         for i in range(4):
             q_out[k + 1, i] = q[i]
         for i in range(3):

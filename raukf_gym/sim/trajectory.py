@@ -17,9 +17,10 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from numba import njit
 
 from raukf_gym.atomic import write_bytes_atomic
-from raukf_gym.quaternion import quat_from_euler321, quat_mult
+from raukf_gym.quaternion import quat_from_euler321, quat_mult, rotate
 from raukf_gym.sim.attitude import integrate_attitude
 from raukf_gym.sim.faults import DEG_H_TO_RAD_S, apply_mag_faults, gyro_bias_offsets
 from raukf_gym.sim.field import orbit_field_eci_nT
@@ -100,11 +101,17 @@ def _random_quaternion(rng: np.random.Generator) -> np.ndarray:
     return q if q[3] >= 0 else -q
 
 
+@njit(cache=True)
+def _rotate_rows(q, v, out):
+    for k in range(q.shape[0]):
+        rotate(q[k], v[k], out[k])
+
+
 def rotate_batch(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``A(q_k) v_k`` row-wise for ``q: (M, 4)``, ``v: (M, 3)``."""
-    rho, q4 = q[:, :3], q[:, 3:4]
-    d = q4**2 - np.sum(rho**2, axis=1, keepdims=True)
-    return d * v + 2.0 * np.sum(rho * v, axis=1, keepdims=True) * rho - 2.0 * q4 * np.cross(rho, v)
+    out = np.empty((q.shape[0], 3))
+    _rotate_rows(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(v, dtype=float), out)
+    return out
 
 
 def rk4_substeps(sc: ScenarioConfig, w0: np.ndarray) -> int:
@@ -167,14 +174,15 @@ def generate_trajectory(sc: ScenarioConfig, seed: int) -> Trajectory:
     q_est0 = np.empty(4)
     quat_mult(q_err, q_true[0], q_est0)
 
-    one = lambda a: np.array(a)[None]  # noqa: E731  (a copy: the field cache is read-only)
+    one = lambda a: a[None]  # noqa: E731
+    copy = lambda a: np.array(a)[None]  # noqa: E731  (the field cache is read-only)
     return Trajectory(
         t_s=one(t),
         q_BI_true=one(q_true),
         omega_BI_B_rad_s=one(w_true),
-        r_I_km=one(r_I),
-        b_ref_I_nT=one(b_truth),
-        b_ref_filter_I_nT=one(b_filter),
+        r_I_km=copy(r_I),
+        b_ref_I_nT=copy(b_truth),
+        b_ref_filter_I_nT=copy(b_filter),
         gyro_rad_s=one(gyro),
         mag_nT=one(mag),
         gyro_bias_true_rad_s=one(beta),

@@ -1,0 +1,171 @@
+"""Compiled per-step post-processing of the env: observation, reward and info for every slot.
+
+One call per env step (not one NumPy call per entry) keeps the single env's overhead beyond the
+filter work small. The formulas are tabled in :class:`raukf_gym.envs.raukf_env.RAUKFEnv`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from raukf_gym.filter import kernel as K
+from raukf_gym.quaternion import error_rotation_vector
+
+N_OBS = 20
+#: info columns: name -> (first column, width, kind) ; kind 'f' float, 'b' bool
+INFO_LAYOUT: dict[str, tuple[int, int, str]] = {}
+_c = 0
+for _name, _w, _k in [
+    ("t_s", 1, "f"),
+    ("attitude_error_deg", 1, "f"),
+    ("attitude_rmse_deg", 1, "f"),
+    ("reference_attitude_rmse_deg", 1, "f"),
+    ("mag_bias_error_nT", 3, "f"),
+    ("gyro_bias_error_deg_h", 3, "f"),
+    ("nis_mean", 1, "f"),
+    ("nees_mean", 1, "f"),
+    ("fault_active", 1, "b"),
+    ("fault_detected", 1, "b"),
+    ("q_diag", 9, "f"),
+    ("gamma", 1, "f"),
+    ("chi2_threshold", 1, "f"),
+    ("mu", 1, "f"),
+    ("diverged", 1, "b"),
+]:
+    INFO_LAYOUT[_name] = (_c, _w, _k)
+    _c += _w
+N_INFO = _c
+I_T, I_ERR, I_RMSE, I_REF_RMSE, I_MB, I_GB, I_NIS, I_NEES, I_FA, I_FD, I_Q, I_G, I_THR, I_MU, I_DIV = (v[0] for v in INFO_LAYOUT.values())
+LOG10_180 = float(np.log10(180.0))
+RAD_S_TO_DEG_H = 180.0 / np.pi * 3600.0
+
+
+@njit(cache=True, inline="always")
+def _to_action(v, lo, hi, log, c):
+    """Inverse of ``ActionParam.to_value`` (piecewise around the center ``c``)."""
+    if log:
+        if v >= c:
+            return np.log(v / c) / np.log(hi / c)
+        return -np.log(v / c) / np.log(lo / c)
+    if v >= c:
+        return (v - c) / (hi - c)
+    return (v - c) / (c - lo)
+
+
+@njit(cache=True, inline="always")
+def _mean_log_err(st, b):
+    if st[b, K.ST_STEPS] > 0:
+        return st[b, K.ST_LOG_ERR_SUM] / st[b, K.ST_STEPS]
+    return LOG10_180
+
+
+@njit(cache=True)
+def post_step(
+    st, n, have_stats, use_ref,
+    P, Q, q_hat, beta, bm, step, diverged,
+    q_true, beta_true, bm_true, fault_mask, mag,
+    gamma, thr, mu, act, log_p0, log_q0,
+    n_samples, interval, dt,
+    clip, nees_w, mb_w, div_pen,
+    obs_low, obs_high, obs, reward, info,
+):
+    """Fill ``obs (n, N_OBS)``, ``reward (n,)`` and ``info (n, N_INFO)``.
+
+    ``st (n_filters, N_STATS)``: the interval statistics, learners first, references at
+    ``n + i`` when ``use_ref``; ``have_stats=False`` (at reset) gives the healthy defaults.
+    ``act (3, 4)``: (lo, hi, log, center) of gamma, chi2_threshold, mu.
+    """
+    rv = np.empty(3)
+    qt = np.empty(4)
+    for b in range(n):
+        o = obs[b]
+        for j in range(N_OBS):
+            o[j] = 0.0
+        k = step[b]
+        if have_stats:
+            upd = st[b, K.ST_UPDATES]
+            u1 = upd if upd > 1.0 else 1.0
+            if upd > 0:
+                o[0] = np.log10(max(st[b, K.ST_NIS_SUM] / u1, 1e-12) / 3.0)
+                o[1] = np.log10(max(st[b, K.ST_NIS_MAX], 1e-12) / 3.0)
+                for i in range(3):
+                    mean = st[b, K.ST_NU_SUM + i] / u1
+                    var = st[b, K.ST_NU_SQ + i] / u1 - mean * mean
+                    o[3 + i] = mean
+                    o[6 + i] = 0.5 * np.log10(max(var, 1e-12))
+            o[2] = st[b, K.ST_FLAGGED] / u1
+            o[19] = st[b, K.ST_BMAG_SUM] / u1 / 50000.0
+        else:
+            m0, m1, m2 = mag[b, k, 0], mag[b, k, 1], mag[b, k, 2]
+            bm_ = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+            o[19] = bm_ / 50000.0 if np.isfinite(bm_) else 0.0
+        for blk in range(3):
+            sp = 0.0
+            sq = 0.0
+            for i in range(3):
+                sp += np.log10(max(abs(P[b, 3 * blk + i, 3 * blk + i]), 1e-300))
+                sq += np.log10(max(Q[b, 3 * blk + i, 3 * blk + i], 1e-300))
+            o[9 + blk] = (sp / 3.0 - log_p0[blk]) / 10.0
+            o[12 + blk] = (sq / 3.0 - log_q0[blk]) / 10.0
+        o[15] = _to_action(gamma[b], act[0, 0], act[0, 1], act[0, 2] > 0.5, act[0, 3])
+        o[16] = _to_action(thr[b], act[1, 0], act[1, 1], act[1, 2] > 0.5, act[1, 3])
+        o[17] = _to_action(mu[b], act[2, 0], act[2, 1], act[2, 2] > 0.5, act[2, 3])
+        o[18] = k / n_samples
+        for j in range(N_OBS):
+            v = o[j]
+            if not np.isfinite(v):
+                v = 0.0 if np.isnan(v) else (obs_high[j] if v > 0 else obs_low[j])
+            o[j] = min(max(v, obs_low[j]), obs_high[j])
+
+        # reward
+        steps = st[b, K.ST_STEPS] if have_stats else 0.0
+        s1 = steps if steps > 1.0 else 1.0
+        if have_stats:
+            a_log = _mean_log_err(st, b)
+            if use_ref:
+                r_log = LOG10_180 if diverged[n + b] else _mean_log_err(st, n + b)
+                term = r_log - a_log
+            else:
+                term = -a_log
+            term = min(max(term, -clip), clip)
+            if nees_w > 0:
+                nees = st[b, K.ST_NEES_SUM] / s1
+                term -= nees_w * min(abs(np.log10(max(nees, 1e-6) / 3.0)), 6.0)
+            if mb_w > 0:
+                mbe = np.sqrt(st[b, K.ST_MB_ERR_SQ_SUM] / s1)
+                term -= mb_w * min(np.log10(1.0 + mbe / 10.0), 6.0)
+            if diverged[b] or not np.isfinite(term):
+                term = div_pen
+            reward[b] = term
+        else:
+            reward[b] = 0.0
+
+        # info (truth is read here only; the agent never sees it)
+        f = info[b]
+        f[I_T] = k * dt
+        for i in range(4):
+            qt[i] = q_true[b, k, i]
+        f[I_ERR] = np.degrees(error_rotation_vector(q_hat[b], qt, rv))
+        f[I_RMSE] = np.sqrt(st[b, K.ST_ERR_SQ_SUM] / s1) if have_stats else np.nan
+        f[I_REF_RMSE] = np.sqrt(st[n + b, K.ST_ERR_SQ_SUM] / max(st[n + b, K.ST_STEPS], 1.0)) if (use_ref and have_stats) else np.nan
+        for i in range(3):
+            f[I_MB + i] = bm[b, i] - bm_true[b, i]
+            f[I_GB + i] = (beta[b, i] - beta_true[b, k, i]) * RAD_S_TO_DEG_H
+        f[I_NIS] = st[b, K.ST_NIS_SUM] / max(st[b, K.ST_UPDATES], 1.0) if have_stats else np.nan
+        f[I_NEES] = st[b, K.ST_NEES_SUM] / s1 if have_stats else np.nan
+        lo = k - interval if k >= interval else 0
+        fa = 0.0
+        if have_stats:
+            for j in range(lo + 1, k + 1):
+                if fault_mask[b, j]:
+                    fa = 1.0
+                    break
+        f[I_FA] = fa
+        f[I_FD] = 1.0 if (have_stats and st[b, K.ST_FLAGGED] > 0) else 0.0
+        for i in range(9):
+            f[I_Q + i] = Q[b, i, i]
+        f[I_G] = gamma[b]
+        f[I_THR] = thr[b]
+        f[I_MU] = mu[b]
+        f[I_DIV] = 1.0 if diverged[b] else 0.0

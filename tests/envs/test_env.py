@@ -1,0 +1,265 @@
+"""The Gymnasium env, the vector env and the SB3 adapter."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import raukf_gym  # noqa: F401  (registers the envs)
+from raukf_gym.benchmark import run_benchmark
+from raukf_gym.config import load_config
+from raukf_gym.envs.config import EnvConfig
+from raukf_gym.envs.raukf_env import RAUKFEnv
+from raukf_gym.envs.vector_env import RAUKFVectorEnv
+from raukf_gym.metrics import episode_metrics
+from raukf_gym.validation import ConfigError
+
+SHORT = dict(episode_duration_s=600.0, decision_interval_s=50.0)  # 12 env steps per episode
+
+
+@pytest.mark.parametrize("env_id", ["raukf_gym/RAUKF-v0", "raukf_gym/RAUKFPaper-v0"])
+def test_gymnasium_and_sb3_checkers_pass_without_warnings(env_id):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = gym.make(env_id)
+        check_env(env.unwrapped)
+        sb3_check_env(env, warn=True)
+        env_rgb = gym.make(env_id, render_mode="rgb_array")
+        check_env(env_rgb.unwrapped)
+
+
+def test_make_without_prior_import():
+    code = (
+        "import gymnasium as gym\n"
+        "env = gym.make('raukf_gym:RAUKF-v0')\n"
+        "obs, info = env.reset(seed=0)\n"
+        "print(env.spec.max_episode_steps, obs.shape)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["200", "(20,)"]
+
+
+def _rollout(env, seed, n_steps, action_fn):
+    out = []
+    obs, _ = env.reset(seed=seed)
+    out.append(obs)
+    for k in range(n_steps):
+        obs, r, term, trunc, info = env.step(action_fn(k))
+        out.append((obs, r, term, trunc, info["attitude_error_deg"], info["gamma"]))
+        if term or trunc:
+            obs, _ = env.reset()
+            out.append(obs)
+    return out
+
+
+def test_same_seed_same_episode_and_different_seed_differs():
+    env = gym.make("raukf_gym/RAUKF-v0", **SHORT)
+    act = lambda k: np.array([np.sin(k), np.cos(k)], np.float32)  # noqa: E731
+    a = _rollout(env, 7, 15, act)
+    b = _rollout(env, 7, 15, act)
+    c = _rollout(env, 8, 15, act)
+    for x, y in zip(a, b):
+        for u, v in zip(x if isinstance(x, tuple) else (x,), y if isinstance(y, tuple) else (y,)):
+            np.testing.assert_array_equal(u, v)
+    assert not np.array_equal(a[0], c[0]) or not np.array_equal(a[1][0], c[1][0])
+
+
+@pytest.mark.parametrize("fault", [False, True])
+def test_paper_policy_on_paper_env_reproduces_the_benchmark_exactly(fault):
+    cfg = load_config(None, ["benchmark.seeds=1", "benchmark.base_seed=3", "benchmark.variants=[raukf]"])
+    res = run_benchmark(cfg, progress=False)
+    scen = res.scenarios["fault" if fault else "nominal"]
+    env = gym.make("raukf_gym/RAUKFPaper-v0", fault=fault, record=True)
+    env.reset(seed=3)
+    done, rewards = False, []
+    while not done:
+        _, r, term, trunc, _ = env.step(np.zeros(2, np.float32))
+        rewards.append(r)
+        done = term or trunc
+    assert len(rewards) == 400 and trunc
+    assert all(r == 0.0 for r in rewards)  # the learner is the reference filter
+    core = env.unwrapped.core
+    rec = env.unwrapped.episode_records()
+    m = episode_metrics(rec[None], scen.t_s, cfg.benchmark.metrics, scen.fault_windows, core.bf.counters[:1], core.bf.diverged[:1])
+    for key, ref in scen.per_seed["raukf"].items():
+        np.testing.assert_array_equal(m[key], ref, err_msg=key)
+
+
+def test_vector_env_equals_single_envs_through_autoreset():
+    n, seed, steps = 3, 40, 30  # 12-step episodes: two autoresets per sub-env
+    venv = gym.make_vec("raukf_gym/RAUKF-v0", num_envs=n, vectorization_mode="vector_entry_point", **SHORT)
+    assert isinstance(venv.unwrapped, RAUKFVectorEnv)
+    assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    singles = [gym.make("raukf_gym/RAUKF-v0", **SHORT) for _ in range(n)]
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1.3, 1.3, (steps, n, 2)).astype(np.float32)
+    vobs, _ = venv.reset(seed=seed)
+    sobs = [e.reset(seed=seed + i)[0] for i, e in enumerate(singles)]
+    np.testing.assert_array_equal(vobs, np.stack(sobs))
+    for k in range(steps):
+        vobs, vr, vterm, vtrunc, vinfo = venv.step(actions[k])
+        for i, e in enumerate(singles):
+            o, r, term, trunc, info = e.step(actions[k, i])
+            assert (r, term, trunc) == (vr[i], vterm[i], vtrunc[i])
+            for key in ("attitude_error_deg", "gamma", "chi2_threshold", "q_diag", "mag_bias_error_nT"):
+                src = vinfo["final_info"] if (term or trunc) else vinfo
+                np.testing.assert_array_equal(src[key][i], info[key], err_msg=key)
+            if term or trunc:
+                np.testing.assert_array_equal(vinfo["final_obs"][i], o)
+                o, _ = e.reset()
+            np.testing.assert_array_equal(vobs[i], o)
+    assert k == steps - 1
+
+
+def test_actions_are_clipped_and_nan_raises():
+    env = gym.make("raukf_gym/RAUKF-v0", **SHORT)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([5.0, -7.0], np.float32))
+    assert info["gamma"] == pytest.approx(1.0) and info["chi2_threshold"] == pytest.approx(3.0)
+    _, _, _, _, info = env.step(np.array([0.0, 0.0], np.float32))
+    assert info["gamma"] == 0.01 and info["chi2_threshold"] == load_config().filter.chi2_threshold
+    with pytest.raises(ValueError, match=r"action\[1\] \(chi2_threshold\) = nan"):
+        env.step(np.array([0.0, np.nan], np.float32))
+    with pytest.raises(ValueError, match=r"action\[0\] \(gamma\) = inf"):
+        env.step(np.array([np.inf, 0.0], np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3, np.float32))
+    venv = RAUKFVectorEnv(num_envs=2, **SHORT)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action\[env 1, 0\]"):
+        venv.step(np.array([[0.0, 0.0], [np.nan, 0.0]]))
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"decision_interval_s": 0.5}, ["env.decision_interval_s", "1 <= decision_interval_s"]),
+        ({"decision_interval_s": 700.0, "episode_duration_s": 600.0}, ["env.decision_interval_s", "episode_duration_s"]),
+        ({"bogus": 1}, ["env.bogus", "unknown key"]),
+        ({"reward": {"kind": "mse"}}, ["env.reward.kind", "relative_log"]),
+        ({"action": {"gamma": {"lo": 0.1, "hi": 1.0}}}, ["env.action.gamma", "0.01", "out of range"]),
+        ({"action": {"mu": {"learn": True, "hi": 100.0}}}, ["env.action.mu.hi", "mu_max"]),
+        ({"randomize": {"mag_sigma_nT": [500.0, 100.0]}}, ["env.randomize.mag_sigma_nT", "lo <= hi"]),
+        ({"randomize": {"faults": {"kinds": ["mag_melt"]}}}, ["env.randomize.faults.kinds[0]", "mag_bias_step"]),
+    ],
+)
+def test_bad_env_configs_name_the_key(kwargs, words):
+    with pytest.raises(ConfigError) as exc:
+        gym.make("raukf_gym/RAUKF-v0", **kwargs)
+    for w in words:
+        assert w in str(exc.value), (w, str(exc.value))
+
+
+def test_reward_bounded_and_divergence_terminates_with_penalty():
+    env = RAUKFEnv(**SHORT)
+    env.reset(seed=1)
+    r_min, r_max = np.inf, -np.inf
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        _, r, term, _, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+        assert np.isfinite(r) and abs(r) <= env.cfg.reward.clip
+    env.core.bf.P[0] = -np.eye(9)  # force a numerical failure of the learner only
+    obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
+    assert term and not trunc and info["diverged"]
+    assert r == env.cfg.reward.divergence_penalty
+    assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2, np.float32))
+
+
+def test_log_error_reward_runs_without_reference():
+    env = RAUKFEnv(reward={"kind": "log_error"}, **SHORT)
+    env.reset(seed=2)
+    assert env.core.bf.n == 1
+    _, r, *_ = env.step(np.zeros(2, np.float32))
+    assert np.isfinite(r)
+
+
+def test_render_rgb_array():
+    env = gym.make("raukf_gym/RAUKF-v0", render_mode="rgb_array", **SHORT)
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.zeros(2, np.float32))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 0
+
+
+def test_observation_has_no_truth_and_stays_in_bounds():
+    env = RAUKFEnv(**SHORT)
+    obs, _ = env.reset(seed=5)
+    assert env.observation_space.contains(obs)
+    for _ in range(12):
+        obs, _, term, trunc, _ = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs)
+    # the same measurements with another truth give the same observation: nothing of the truth leaks
+    a = RAUKFEnv(**SHORT)
+    a.reset(seed=5)
+    b = RAUKFEnv(**SHORT)
+    b.reset(seed=5)
+    b.core.traj.q_BI_true[:] = a.core.traj.q_BI_true[:, ::-1]
+    b.core.traj.gyro_bias_true_rad_s[:] = 0.0
+    for _ in range(3):
+        oa, *_ = a.step(np.zeros(2, np.float32))
+        ob, *_ = b.step(np.zeros(2, np.float32))
+        np.testing.assert_array_equal(oa, ob)
+
+
+def test_options_variant_and_fault():
+    env = gym.make("raukf_gym/RAUKFPaper-v0", episode_duration_s=40000.0)
+    _, info = env.reset(seed=0, options={"fault": True})
+    assert info["scenario"].faults and info["scenario"].faults[0].size == 20000.0
+    _, info = env.reset(seed=0)
+    assert not info["scenario"].faults
+    env.reset(seed=0, options={"variant": "ukf"})
+    assert not env.unwrapped.core.bf.q_adapt[0] and env.unwrapped.core.bf.q_adapt[1]
+    with pytest.raises(ValueError, match="variant"):
+        env.reset(seed=0, options={"variant": "ekf"})
+
+
+def test_sb3_adapter_conventions():
+    from raukf_gym.envs.sb3 import SB3VecEnvAdapter
+
+    venv = SB3VecEnvAdapter(RAUKFVectorEnv(num_envs=2, **SHORT))
+    venv.seed(11)
+    obs = venv.reset()
+    assert obs.shape == (2, 20)
+    single = RAUKFEnv(**SHORT)
+    np.testing.assert_array_equal(obs[1], single.reset(seed=12)[0])
+    for k in range(12):
+        obs, rew, dones, infos = venv.step(np.zeros((2, 2), np.float32))
+    assert dones.all() and rew.dtype == np.float32
+    assert all("terminal_observation" in i and i["TimeLimit.truncated"] for i in infos)
+    assert venv.get_attr("render_mode") == [None, None]
+
+
+def test_ppo_trains_a_few_thousand_steps_on_the_vector_env(tmp_path):
+    from stable_baselines3 import PPO
+
+    from raukf_gym.envs.sb3 import SB3VecEnvAdapter
+
+    venv = SB3VecEnvAdapter(RAUKFVectorEnv(num_envs=8, **SHORT))
+    model = PPO("MlpPolicy", venv, n_steps=128, batch_size=256, n_epochs=2, seed=0, device="cpu", verbose=0)
+    model.learn(total_timesteps=3072)
+    assert model.num_timesteps >= 3072
+    model.save(tmp_path / "ppo")
+    loaded = PPO.load(tmp_path / "ppo", device="cpu")
+    obs = venv.reset()
+    a1, _ = loaded.predict(obs, deterministic=True)
+    a2, _ = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a1, a2)
+
+
+def test_env_config_defaults_are_consistent():
+    cfg = EnvConfig()
+    assert cfg.max_episode_steps == 200 and cfg.interval_steps == 50
+    assert gym.spec("raukf_gym/RAUKF-v0").max_episode_steps == cfg.max_episode_steps
+    assert gym.spec("raukf_gym/RAUKFPaper-v0").max_episode_steps == 400
