@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 
 from raukf_gym.envs.config import EnvConfig, draw_scenario
-from raukf_gym.envs.post import I_G, I_REF_RMSE, I_RMSE, I_T, I_THR, INFO_LAYOUT, N_INFO, N_OBS, post_step
+from raukf_gym.envs.post import I_G, I_REF_RMSE, I_RMSE, I_T, I_THR, INFO_LAYOUT, N_INFO, N_OBS, map_actions, post_step
 from raukf_gym.filter import kernel as K
 from raukf_gym.filter.batch import VARIANTS, BatchFilter
 from raukf_gym.sim.scenario import ScenarioConfig
@@ -91,7 +91,9 @@ class EnvCore:
         f = cfg.filter
         self.fixed = {"gamma": f.gamma, "chi2_threshold": f.chi2_threshold, "mu": float(f.mu)}
         self.centers = cfg.centers()
-        self.params = {k: np.full(self.n, v) for k, v in self.fixed.items()}
+        self._params = np.array([np.full(self.n, v) for v in self.fixed.values()])  # (3, n): gamma, threshold, mu
+        self.params = {k: self._params[j] for j, k in enumerate(self.fixed)}
+        self._learned_rows = np.array([list(self.fixed).index(k) for k in self.learned], dtype=np.int64)
         P0, Q0 = f.initial_P(), f.initial_q.matrix()
         self.log_p0 = np.log10(np.diag(P0)).reshape(3, 3).mean(axis=1)
         self.log_q0 = np.log10(np.diag(Q0)).reshape(3, 3).mean(axis=1)
@@ -164,15 +166,12 @@ class EnvCore:
             env, j = (int(v) for v in np.argwhere(bad)[0])
             where = f"env {env}, " if self.n > 1 else ""
             raise ValueError(f"action[{where}{j}] ({self.learned[j]}) = {a[env, j]} is not finite")
-        a = np.clip(a, -1.0, 1.0)
-        for j, name in enumerate(self.learned):
-            v = getattr(self.cfg.action, name).to_value(a[:, j], self.centers[name])
-            self.params[name][:] = np.round(v) if name == "mu" else v
+        map_actions(a, self._learned_rows, self._act, self._params)
         # ranges were validated with the config; write the settings without re-checking them
         n = self.n
-        self.bf.gamma[:n] = self.params["gamma"]
-        self.bf.chi2_threshold[:n] = self.params["chi2_threshold"]
-        self.bf.mu[:n] = np.clip(self.params["mu"], 1, self.cfg.filter.mu_max).astype(np.int64)
+        self.bf.gamma[:n] = self._params[0]
+        self.bf.chi2_threshold[:n] = self._params[1]
+        self.bf.mu[:n] = np.clip(self._params[2], 1, self.cfg.filter.mu_max)
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray):

@@ -53,6 +53,24 @@ def _to_action(v, lo, hi, log, c):
     return (v - c) / (c - lo)
 
 
+@njit(cache=True)
+def map_actions(a, learned, act, params):
+    """Clip ``a (n, k)`` to [-1, 1] and map column ``j`` to parameter row ``learned[j]`` of
+    ``params (3, n)`` (gamma, chi2_threshold, mu; mu rounded), as ``ActionParam.to_value``."""
+    for b in range(a.shape[0]):
+        for j in range(learned.shape[0]):
+            p = learned[j]
+            x = min(max(a[b, j], -1.0), 1.0)
+            lo, hi, log, c = act[p, 0], act[p, 1], act[p, 2] > 0.5, act[p, 3]
+            if log:
+                v = c * (hi / c) ** x if x >= 0 else c * (lo / c) ** (-x)
+            else:
+                v = c + x * (hi - c) if x >= 0 else c + x * (c - lo)
+            if p == 2:
+                v = float(np.round(v))
+            params[p, b] = v
+
+
 @njit(cache=True, inline="always")
 def _mean_log_err(st, b):
     if st[b, K.ST_STEPS] > 0:

@@ -169,8 +169,6 @@ class BatchFilter:
 
         ``truth=False`` hides the truth from the kernel (flight-like; error stats stay zero/NaN).
         """
-        if np.any(self.traj_idx >= traj.n_traj) or np.any(self.traj_idx < 0):
-            raise ValueError(f"traj_idx out of range for {traj.n_traj} trajectories")
         n_steps = int(n_steps)
         stats = np.empty((self.n, K.N_STATS))
         rec = np.empty((self.n, n_steps if record else 0, K.N_REC))
@@ -179,7 +177,7 @@ class BatchFilter:
             qt, bt, bmt = traj.q_BI_true, traj.gyro_bias_true_rad_s, traj.mag_bias_true_nT
         else:
             qt, bt, bmt = self._empty4, self._empty3, self._empty_bm
-        K.run_batch(
+        code = K.run_batch(
             self.q_hat,
             self.beta,
             self.bm,
@@ -211,4 +209,6 @@ class BatchFilter:
             stats,
             rec,
         )
+        if code != 0:
+            raise ValueError(f"traj_idx out of range for {traj.n_traj} trajectories: {self.traj_idx}")
         return RunOutput(stats=stats, rec=rec if record else None, steps=self.step - before)

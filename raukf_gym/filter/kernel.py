@@ -280,8 +280,12 @@ def run_batch(
         q_true (T, N+1, 4), beta_true (T, N+1, 3), bm_true (T, 3).
     Outputs: stats (B, N_STATS) zeroed and filled for this call; rec (B, n_steps, N_REC) filled
         when ``rec.shape[1] > 0`` (NaN where a filter did not step).
+    Returns 0, or -1 (and runs nothing) when a ``traj_idx`` is out of range.
     """
     B = q_hat.shape[0]
+    for b in range(B):
+        if traj_idx[b] < 0 or traj_idx[b] >= gyro.shape[0]:
+            return -1  # nothing run: the caller raises
     n = N_STATE
     c = n + lam
     w0 = lam / c
@@ -676,3 +680,4 @@ def run_batch(
                 for i in range(n):
                     rb[REC_QDIAG + i] = Q[b, i, i]
                     rb[REC_PDIAG + i] = P[b, i, i]
+    return 0

@@ -1,0 +1,68 @@
+"""Reference policies: SB3 predict signature, mappings, variants."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import raukf_gym  # noqa: F401
+from raukf_gym.envs.config import ActionParam, EnvConfig
+from raukf_gym.envs.post import map_actions
+from raukf_gym.policies import ConstantPolicy, make_policy
+
+SHORT = dict(episode_duration_s=300.0, decision_interval_s=50.0)
+
+
+@pytest.mark.parametrize("name", ["paper", "ukf", "q_only", "r_only", "oracle", "random"])
+def test_predict_signature_single_and_batch(name):
+    p = make_policy(name)
+    a, state = p.predict(np.zeros(20, np.float32), state=None, episode_start=None, deterministic=True)
+    assert a.shape == (2,) and state is None and a.dtype == np.float32
+    a, _ = p.predict(np.zeros((5, 20), np.float32))
+    assert a.shape == (5, 2) and np.all(np.abs(a) <= 1)
+
+
+def test_variants():
+    assert [make_policy(n).variant for n in ("paper", "ukf", "q_only", "r_only", "oracle")] == ["raukf", "ukf", "aukf", "rukf", "oracle"]
+
+
+def test_constant_policy_sets_exactly_its_values_in_the_env():
+    cfg = EnvConfig(**SHORT)
+    p = ConstantPolicy(gamma=0.003, chi2_threshold=25.0, env_cfg=cfg)
+    env = gym.make("raukf_gym/RAUKF-v0", **SHORT)
+    obs, _ = env.reset(seed=0)
+    a, _ = p.predict(obs)
+    _, _, _, _, info = env.step(a)
+    assert info["gamma"] == pytest.approx(0.003, rel=1e-6)
+    assert info["chi2_threshold"] == pytest.approx(25.0, rel=1e-6)
+    with pytest.raises(ValueError, match="gamma"):
+        ConstantPolicy(gamma=2.0, chi2_threshold=10.0)
+
+
+def test_paper_policy_is_action_zero_and_maps_exactly():
+    cfg = EnvConfig()
+    centers = cfg.centers()
+    for name in ("gamma", "chi2_threshold"):
+        p = getattr(cfg.action, name)
+        assert p.to_value(0.0, centers[name]) == centers[name]
+        assert p.to_action(centers[name], centers[name]) == 0.0
+
+
+@pytest.mark.parametrize("log", [True, False])
+def test_compiled_action_map_equals_the_documented_one(log):
+    p = ActionParam(True, 2.0, 60.0, log, 15.0)
+    a = np.linspace(-1.5, 1.5, 31)
+    params = np.zeros((3, a.size))
+    act = np.array([[1e-4, 1.0, 1.0, 0.01], [3.0, 1000.0, 1.0, 11.34], [p.lo, p.hi, float(p.log), p.center]])
+    map_actions(a[:, None].copy(), np.array([2]), act, params)
+    expected = np.round(p.to_value(np.clip(a, -1, 1), 15.0))
+    np.testing.assert_allclose(params[2], expected, rtol=1e-12)
+    # the inverse
+    v = p.to_value(np.clip(a, -1, 1), 15.0)
+    np.testing.assert_allclose(p.to_action(v, 15.0), np.clip(a, -1, 1), atol=1e-12)
+
+
+def test_unknown_policy():
+    with pytest.raises(ValueError, match="unknown policy"):
+        make_policy("greedy")
