@@ -25,6 +25,7 @@ import gymnasium as gym  # noqa: E402
 
 import raukf_gym  # noqa: E402,F401
 from benchmarks.perf_report import update_section  # noqa: E402
+from raukf_gym.envs.config import EnvConfig  # noqa: E402
 from raukf_gym.envs.vector_env import RAUKFVectorEnv  # noqa: E402
 
 
@@ -102,11 +103,11 @@ def main() -> None:
     for n in (1, 16, 64, 256):
         v = bench_vector(n, args.seconds)
         rows.append((f"vector env, N = {n}", v["env_steps_s"], v["filter_steps_s"]))
-    k = 50
+    k = EnvConfig().interval_steps
     lines = [
         f"Command: `python benchmarks/perf_env.py` on {time.strftime('%Y-%m-%d', time.gmtime())}, "
         f"{platform.machine()}, one core (numba kernels are serial), {args.seconds:.0f} s per case, random actions, "
-        f"RAUKF-v0 defaults: {k} filter steps per env step, 10000-s episodes (200 env steps), each reset generates "
+        f"RAUKF-v0 defaults: {k} filter steps per env step, 20000-s episodes (200 env steps), each reset generates "
         "a new truth trajectory (counted in the time).",
         "",
         "| case | env steps/s | agent filter steps/s | all filter steps/s (agent + paper reference) |",
@@ -119,7 +120,7 @@ def main() -> None:
         f"- vector env at N = 64: **{rows[3][2]:,.0f}** agent filter steps/s (target >= 200,000).",
         f"- single env: {s['step_us']:.0f} us per env step, of which {s['filter_us']:.0f} us is the compiled filter "
         f"call (agent + reference, {k} steps each); **{s['overhead_us']:.0f} us** beyond the filter work (target <= 50 us). "
-        f"A reset (new truth, 10000 s) takes {s['reset_ms']:.1f} ms, {s['reset_ms'] * 1e3 / 200:.0f} us per env step over an episode.",
+        f"A reset (new truth, 20000 s) takes {s['reset_ms']:.1f} ms, {s['reset_ms'] * 1e3 / 200:.0f} us per env step over an episode.",
     ]
     update_section(args.out, "Environment", "\n".join(lines))
     print("\n".join(lines))

@@ -44,7 +44,7 @@ OBS_SPEC = [
     ("gamma", -2.0, 2.0, "gamma in force, on the action scale (-1 .. 1 over its range)"),
     ("chi2_threshold", -2.0, 2.0, "fault threshold in force, on the action scale"),
     ("mu", -2.0, 2.0, "window length in force, on the action scale"),
-    ("time_fraction", 0.0, 1.0, "elapsed episode time / episode duration"),
+    ("elapsed_time", 0.0, 2.0, "log10(1 + t / 100 s) / 3: horizon-independent (0.77 at 20000 s, 0.87 at 40000 s)"),
     ("field_magnitude", 0.0, 10.0, "mean measured |B| over the interval / 50000 nT"),
 ]
 OBS_LOW = np.array([o[1] for o in OBS_SPEC], dtype=np.float32)

@@ -129,7 +129,7 @@ def post_step(
         o[15] = _to_action(gamma[b], act[0, 0], act[0, 1], act[0, 2] > 0.5, act[0, 3])
         o[16] = _to_action(thr[b], act[1, 0], act[1, 1], act[1, 2] > 0.5, act[1, 3])
         o[17] = _to_action(mu[b], act[2, 0], act[2, 1], act[2, 2] > 0.5, act[2, 3])
-        o[18] = k / n_samples
+        o[18] = np.log10(1.0 + k * dt / 100.0) / 3.0
         for j in range(N_OBS):
             v = o[j]
             if not np.isfinite(v):

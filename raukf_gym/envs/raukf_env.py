@@ -89,7 +89,8 @@ class RAUKFEnv(gym.Env):
     - Termination: the learner filter diverged (a failed Cholesky after jitter, or a non-finite
       state).
     - Truncation: the episode's simulated time is used up (``max_episode_steps`` =
-      ``episode_duration_s / decision_interval_s``, 200 for RAUKF-v0, 400 for RAUKFPaper-v0).
+      ``episode_duration_s / decision_interval_s``: 200 steps of 100 s for RAUKF-v0 (20000 s), 400 for
+      RAUKFPaper-v0 (40000 s)).
 
     ## Info
 

@@ -260,6 +260,6 @@ def test_ppo_trains_a_few_thousand_steps_on_the_vector_env(tmp_path):
 
 def test_env_config_defaults_are_consistent():
     cfg = EnvConfig()
-    assert cfg.max_episode_steps == 200 and cfg.interval_steps == 50
+    assert cfg.max_episode_steps == 200 and cfg.interval_steps == 100
     assert gym.spec("raukf_gym/RAUKF-v0").max_episode_steps == cfg.max_episode_steps
     assert gym.spec("raukf_gym/RAUKFPaper-v0").max_episode_steps == 400
