@@ -1,4 +1,4 @@
-"""Command line: ``raukf-gym benchmark | simulate | check-config``.
+"""Command line: ``raukf-gym benchmark | simulate | check-config | train | tune | evaluate``.
 
 Every command validates its whole configuration before it runs anything; an invalid config
 prints ``error: <key> ...`` and exits with status 2 without writing a file.
@@ -93,13 +93,33 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenario", default=None, help="apply the faults of this benchmark scenario (e.g. fault)")
     s.set_defaults(func=cmd_simulate)
 
+    for name, help_ in (
+        ("train", "train an SB3 agent (agents/train.py; --config configs/agents/ppo.yaml)"),
+        ("tune", "find the best constant gamma and threshold with Optuna (agents/tune.py)"),
+        ("evaluate", "paired-seed evaluation of policies over a suite (agents/evaluate.py)"),
+    ):
+        sub.add_parser(name, help=help_, add_help=False)  # dispatched in main()
+
     c = sub.add_parser("check-config", help="validate a config and print it with every default filled in")
     _add_config_args(c)
     c.set_defaults(func=cmd_check_config)
     return p
 
 
+AGENT_COMMANDS = ("train", "tune", "evaluate")
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in AGENT_COMMANDS:
+        # the agent scripts parse their own arguments (raukf-gym train --help, ...)
+        import importlib
+
+        try:
+            return int(importlib.import_module(f"agents.{argv[0]}").main(argv[1:]) or 0)
+        except ConfigError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

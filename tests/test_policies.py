@@ -54,7 +54,7 @@ def test_compiled_action_map_equals_the_documented_one(log):
     p = ActionParam(True, 2.0, 60.0, log, 15.0)
     a = np.linspace(-1.5, 1.5, 31)
     params = np.zeros((3, a.size))
-    act = np.array([[1e-4, 1.0, 1.0, 0.01], [3.0, 1000.0, 1.0, 11.34], [p.lo, p.hi, float(p.log), p.center]])
+    act = np.array([[1e-4, 1.0, 1.0, 0.01], [1.0, 1000.0, 1.0, 11.34], [p.lo, p.hi, float(p.log), p.center]])
     map_actions(a[:, None].copy(), np.array([2]), act, params)
     expected = np.round(p.to_value(np.clip(a, -1, 1), 15.0))
     np.testing.assert_allclose(params[2], expected, rtol=1e-12)

@@ -63,7 +63,7 @@ class ActionConfig:
     """Which of gamma, the chi-square fault threshold and mu the agent sets, and their ranges."""
 
     gamma: ActionParam = param(default_factory=lambda: ActionParam(True, 1e-4, 1.0, True))
-    chi2_threshold: ActionParam = param(default_factory=lambda: ActionParam(True, 3.0, 1000.0, True))
+    chi2_threshold: ActionParam = param(default_factory=lambda: ActionParam(True, 1.0, 1000.0, True))
     mu: ActionParam = param(default_factory=lambda: ActionParam(False, 2.0, 60.0, False))
 
     def check(self, where: str) -> None:
@@ -94,7 +94,7 @@ class FaultDistribution:
     """How faults are drawn for an episode (one fault at most)."""
 
     probability: float = param(0.6, lo=0.0, hi=1.0, doc="chance that an episode has a fault")
-    kinds: tuple[str, ...] = param(("mag_bias_step", "mag_drift", "mag_noise", "mag_spikes", "mag_stuck"), choices=FAULT_KINDS)
+    kinds: tuple[str, ...] = param(("mag_bias_step", "mag_drift", "mag_noise", "mag_spikes", "mag_stuck", "gyro_bias_step"), choices=FAULT_KINDS)
     axes: tuple[str, ...] = param(("x", "y", "z"), choices=AXES)
     start_fraction: tuple[float, ...] = param((0.4, 0.8), lo=0.0, hi=1.0, length=2, doc="fault start as a fraction of the episode")
     duration_s: tuple[float, ...] = param((50.0, 500.0), lo=1.0, length=2, doc="[s] log-uniform")
@@ -293,3 +293,19 @@ def draw_scenario(cfg: EnvConfig, rng: np.random.Generator) -> ScenarioConfig:
         t0 = min(round(t0 / base.dt_s) * base.dt_s, cfg.episode_duration_s - base.dt_s)
         sc = dataclasses.replace(sc, faults=(FaultConfig(kind=kind, axis=axis, t_start_s=t0, duration_s=dur, size=size),))
     return sc
+
+
+class PaperScenarios:
+    """Scenario source of the paper envs: the paper scenario, with the paper's fault when
+    ``fault`` (the make kwarg) or ``reset(options={"fault": ...})`` asks for it."""
+
+    def __init__(self, cfg: EnvConfig, fault: bool):
+        from raukf_gym.config import load_config
+
+        self.cfg = cfg
+        self.fault = bool(fault)
+        self.faults = load_config().benchmark.scenarios["fault"].faults
+
+    def __call__(self, rng: np.random.Generator, options: dict) -> ScenarioConfig:
+        sc = draw_scenario(self.cfg, rng)
+        return dataclasses.replace(sc, faults=self.faults if options.get("fault", self.fault) else ())

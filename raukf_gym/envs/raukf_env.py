@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from raukf_gym.envs.config import EnvConfig, draw_scenario, env_config_from, paper_env_config
+from raukf_gym.envs.config import EnvConfig, PaperScenarios, draw_scenario, env_config_from, paper_env_config
 from raukf_gym.envs.core import OBS_HIGH, OBS_LOW, OBS_SPEC, EnvCore
 
 
@@ -45,7 +44,7 @@ class RAUKFEnv(gym.Env):
     | Num | Action | -1 | 0 | +1 | Mapping |
     |---|---|---|---|---|---|
     | 0 | gamma (Q low-pass factor, eq. 1) | 1e-4 | 0.01 | 1 | log scale on each side of 0 |
-    | 1 | chi2_threshold (fault test, eq. 11) | 3 | 11.34 | 1000 | log scale on each side of 0 |
+    | 1 | chi2_threshold (fault test, eq. 11) | 1 | 11.34 | 1000 | log scale on each side of 0 |
     | (2) | mu (R window, eq. 5; off by default) | 2 | 15 | 60 | linear on each side, rounded |
 
     Action 0 is exactly the paper setting (the filter config's gamma, threshold and mu), so a
@@ -165,20 +164,14 @@ class RAUKFEnv(gym.Env):
 class RAUKFPaperEnv(RAUKFEnv):
     """The paper scenario (see :class:`RAUKFEnv`); ``fault`` picks the paper's fault by default."""
 
-    __doc__ = RAUKFEnv.__doc__
-
     def __init__(self, fault: bool = False, config: EnvConfig | dict | str | None = None, render_mode: str | None = None, **overrides: Any):
-        from raukf_gym.config import load_config
-
-        self.fault = bool(fault)
         self.cfg = env_config_from(config, **overrides) if config is not None else paper_env_config(False, **overrides)
-        self.paper_faults = load_config().benchmark.scenarios["fault"].faults
+        self._scenarios = PaperScenarios(self.cfg, fault)
+        self.fault = self._scenarios.fault
         self._setup(render_mode)
 
     def _draw(self, rng: np.random.Generator, options: dict):
-        sc = draw_scenario(self.cfg, rng)
-        fault = bool(options.get("fault", self.fault))
-        return dataclasses.replace(sc, faults=self.paper_faults if fault else ())
+        return self._scenarios(rng, options)
 
 
 RAUKFEnv.__doc__ = RAUKFEnv.__doc__.replace("OBS_TABLE", _obs_table())

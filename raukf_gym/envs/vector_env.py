@@ -10,7 +10,6 @@ inside the same ``step``; its last observation and info are in ``info["final_obs
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
@@ -19,7 +18,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from raukf_gym.envs.config import EnvConfig, draw_scenario, env_config_from, paper_env_config
+from raukf_gym.envs.config import EnvConfig, PaperScenarios, draw_scenario, env_config_from, paper_env_config
 from raukf_gym.envs.core import OBS_HIGH, OBS_LOW, EnvCore
 
 
@@ -132,14 +131,10 @@ class RAUKFPaperVectorEnv(RAUKFVectorEnv):
         max_episode_steps: int | None = None,
         **overrides: Any,
     ):
-        from raukf_gym.config import load_config
-
-        self.fault = bool(fault)
-        self.paper_faults = load_config().benchmark.scenarios["fault"].faults
         cfg = env_config_from(config, **overrides) if config is not None else paper_env_config(False, **overrides)
+        self._scenarios = PaperScenarios(cfg, fault)
+        self.fault = self._scenarios.fault
         self._init(num_envs, cfg, render_mode, max_episode_steps)
 
     def _draw(self, rng: np.random.Generator, options: dict):
-        sc = draw_scenario(self.cfg, rng)
-        fault = bool(options.get("fault", self.fault))
-        return dataclasses.replace(sc, faults=self.paper_faults if fault else ())
+        return self._scenarios(rng, options)

@@ -228,7 +228,7 @@ def _adapt_q(Q, Pm, Pp, dx, gamma, q_floor, counters, b):
 FAST = {"contract", "reassoc", "arcp", "nsz"}
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, nogil=True)
 def run_batch(
     q_hat,
     beta,

@@ -123,7 +123,7 @@ def test_actions_are_clipped_and_nan_raises():
     env = gym.make("raukf_gym/RAUKF-v0", **SHORT)
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([5.0, -7.0], np.float32))
-    assert info["gamma"] == pytest.approx(1.0) and info["chi2_threshold"] == pytest.approx(3.0)
+    assert info["gamma"] == pytest.approx(1.0) and info["chi2_threshold"] == pytest.approx(1.0)
     _, _, _, _, info = env.step(np.array([0.0, 0.0], np.float32))
     assert info["gamma"] == 0.01 and info["chi2_threshold"] == load_config().filter.chi2_threshold
     with pytest.raises(ValueError, match=r"action\[1\] \(chi2_threshold\) = nan"):
@@ -161,7 +161,6 @@ def test_bad_env_configs_name_the_key(kwargs, words):
 def test_reward_bounded_and_divergence_terminates_with_penalty():
     env = RAUKFEnv(**SHORT)
     env.reset(seed=1)
-    r_min, r_max = np.inf, -np.inf
     rng = np.random.default_rng(1)
     for _ in range(5):
         _, r, term, _, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
@@ -263,3 +262,12 @@ def test_env_config_defaults_are_consistent():
     assert cfg.max_episode_steps == 200 and cfg.interval_steps == 100
     assert gym.spec("raukf_gym/RAUKF-v0").max_episode_steps == cfg.max_episode_steps
     assert gym.spec("raukf_gym/RAUKFPaper-v0").max_episode_steps == 400
+
+
+def test_train_yaml_is_the_registered_default():
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+
+    path = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "scenarios", "train.yaml")
+    assert env_config_from(path) == EnvConfig()

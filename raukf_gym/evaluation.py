@@ -1,0 +1,514 @@
+"""Paired-seed Monte-Carlo evaluation of policies over a scenario suite.
+
+A suite (``configs/scenarios/test.yaml``, format in ``configs/README.md``) names scenarios; each
+policy runs every scenario on the same seeds, so every policy meets the same truth, noise and
+faults (paired). The episodes run on :class:`raukf_gym.envs.core.EnvCore`, the engine behind the
+Gymnasium envs, all seeds of a (scenario, policy) job in one batch, jobs in a process pool.
+
+Per run: attitude RMSE over the scenario's RMSE window, whole-episode RMSE, fault-window maximum
+error, reconvergence time, NEES, fault-test detection delay and false-alarm rate. Per scenario
+and policy: mean, 95 % confidence interval (Student t), and the paired difference from the paper
+policy with a Wilcoxon signed-rank test.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from raukf_gym.atomic import save_figure_atomic, write_csv_atomic, write_json_atomic, write_text_atomic
+from raukf_gym.envs.config import EnvConfig, ScenarioDistribution, draw_scenario, env_config_from
+from raukf_gym.sim.faults import FaultConfig
+from raukf_gym.validation import ConfigError, from_mapping, param
+
+REPO_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEFAULT_TRAIN_ENV = os.path.join(REPO_DIR, "configs", "scenarios", "train.yaml")
+
+
+# ---------------------------------------------------------------------------------------------
+# suite files
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SuiteScenario:
+    """One scenario of a suite (see configs/README.md)."""
+
+    name: str = param("scenario", doc="unique name (file names, tables)")
+    duration_s: float = param(20000.0, lo=1.0, hi=1e6, doc="[s] episode length")
+    randomize: ScenarioDistribution | None = param(None, doc="per-seed distribution; null = the base scenario itself")
+    faults: tuple[FaultConfig, ...] = param(default_factory=tuple, doc="fixed faults; replace any drawn fault")
+    rmse_window_s: tuple[float, ...] | None = param(None, lo=0.0, length=2, doc="[s] RMSE window; null = [duration/4, duration]")
+    fault_tail_s: float = param(1500.0, lo=0.0, doc="[s] fault window = fault start .. fault end + tail")
+    nominal: bool = param(False, doc="no faults: the table shows the ratio to the oracle UKF")
+
+    def check(self, where: str) -> None:
+        if self.rmse_window_s is not None:
+            a, b = self.rmse_window_s
+            if not a < b <= self.duration_s:
+                raise ConfigError(f"{where}.rmse_window_s = [{a}, {b}] must satisfy start < end <= duration_s = {self.duration_s}")
+        for i, f in enumerate(self.faults):
+            if f.t_start_s >= self.duration_s:
+                raise ConfigError(f"{where}.faults[{i}].t_start_s = {f.t_start_s} is out of range: allowed < duration_s = {self.duration_s}")
+        if self.nominal and (self.faults or (self.randomize is not None and self.randomize.faults.probability > 0)):
+            raise ConfigError(f"{where}.nominal: true, but the scenario has faults")
+
+    def window(self) -> tuple[float, float]:
+        return tuple(self.rmse_window_s) if self.rmse_window_s is not None else (self.duration_s / 4.0, self.duration_s)
+
+
+@dataclass(frozen=True)
+class SuiteConfig:
+    """A scenario suite: the env the policies were trained in, seeds, and the scenarios."""
+
+    env_config: str = param("configs/scenarios/train.yaml", doc="EnvConfig YAML of the training env (relative to the repo)")
+    seeds: int = param(10, lo=1, hi=10000, doc="paired seeds per scenario")
+    base_seed: int = param(1_000_000, lo=0, hi=2**31 - 1, doc="first seed (held out: training seeds come from np_random)")
+    scenarios: tuple[SuiteScenario, ...] = param(default_factory=tuple)
+
+    def check(self, where: str) -> None:
+        if not self.scenarios:
+            raise ConfigError(f"{where}.scenarios must hold at least one scenario")
+        names = [s.name for s in self.scenarios]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ConfigError(f"{where}.scenarios: duplicate names {dup}")
+
+
+def load_suite(path: str) -> SuiteConfig:
+    from raukf_gym.config import read_yaml
+
+    data = read_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError(f"suite file {path!r} must hold a mapping")
+    return from_mapping(SuiteConfig, data, "suite")
+
+
+def _resolve(path: str) -> str:
+    return path if os.path.isabs(path) or os.path.exists(path) else os.path.join(REPO_DIR, path)
+
+
+def scenario_env_config(suite: SuiteConfig, sc: SuiteScenario) -> EnvConfig:
+    """The training env config with this scenario's duration and randomisation; per-step
+    records on; log-error reward (the evaluation needs no reference filter)."""
+    base = env_config_from(_resolve(suite.env_config))
+    return env_config_from(
+        base,
+        episode_duration_s=sc.duration_s,
+        randomize=sc.randomize,
+        record=True,
+        reward=dataclasses.replace(base.reward, kind="log_error"),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# policies from names
+# ---------------------------------------------------------------------------------------------
+
+
+class LearnedPolicy:
+    """A saved SB3 model (``model.zip``) with its VecNormalize statistics (``vecnormalize.pkl``)."""
+
+    variant = "raukf"
+
+    def __init__(self, run_dir: str, name: str | None = None):
+        import pickle
+
+        from stable_baselines3 import PPO, SAC
+
+        self.run_dir = run_dir
+        meta_path = os.path.join(run_dir, "run.json")
+        algo = "ppo"
+        if os.path.exists(meta_path):
+            with open(meta_path) as fh:
+                algo = json.load(fh).get("algo", "ppo")
+        cls = {"ppo": PPO, "sac": SAC}[algo]
+        self.model = cls.load(os.path.join(run_dir, "model.zip"), device="cpu")
+        self.obs_rms = None
+        p = os.path.join(run_dir, "vecnormalize.pkl")
+        if os.path.exists(p):
+            with open(p, "rb") as fh:
+                vn = pickle.load(fh)
+            if vn.norm_obs:
+                self.obs_rms = (vn.obs_rms.mean.copy(), vn.obs_rms.var.copy(), vn.clip_obs, vn.epsilon)
+        self.name = name or f"learned({os.path.basename(os.path.normpath(run_dir))})"
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        if self.obs_rms is None:
+            return obs
+        mean, var, clip, eps = self.obs_rms
+        return np.clip((obs - mean) / np.sqrt(var + eps), -clip, clip).astype(np.float32)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return self.model.predict(self.normalize(np.asarray(observation, dtype=np.float32)), state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+def policy_from_spec(spec: str, env_cfg: EnvConfig):
+    """``paper | ukf | q_only | r_only | oracle | random | constant:gamma=G,chi2_threshold=T
+    | best_constant[:PATH] | model:RUN_DIR``."""
+    from raukf_gym.policies import make_policy
+
+    if spec.startswith("model:"):
+        return LearnedPolicy(_resolve(spec.split(":", 1)[1]), name=None)
+    if spec.startswith("best_constant"):
+        path = spec.split(":", 1)[1] if ":" in spec else "results/tuning/best_constant.json"
+        with open(_resolve(path)) as fh:
+            best = json.load(fh)
+        p = make_policy("constant", env_cfg, gamma=best["gamma"], chi2_threshold=best["chi2_threshold"])
+        p.name = "best_constant"
+        return p
+    if spec.startswith("constant:"):
+        kw = {}
+        for part in spec.split(":", 1)[1].split(","):
+            k, v = part.split("=")
+            kw[k.strip()] = float(v)
+        return make_policy("constant", env_cfg, **kw)
+    return make_policy(spec, env_cfg)
+
+
+def policy_label(spec: str) -> str:
+    if spec.startswith("model:"):
+        return "learned"
+    if spec.startswith("best_constant"):
+        return "best_constant"
+    return spec
+
+
+# ---------------------------------------------------------------------------------------------
+# running
+# ---------------------------------------------------------------------------------------------
+
+
+def run_episodes(env_cfg: EnvConfig, policy, seeds: Sequence[int], scenario_fn=None) -> tuple[Any, list[np.ndarray]]:
+    """All ``seeds`` of one scenario for one policy in one batch; returns (core, per-seed records)."""
+    from gymnasium.utils import seeding
+
+    from raukf_gym.envs.core import EnvCore
+
+    core = EnvCore(env_cfg, len(seeds), scenario_fn)
+    for i, s in enumerate(seeds):
+        rng = seeding.np_random(int(s))[0]
+        core.reset_slot(i, rng, int(s), {"variant": getattr(policy, "variant", "raukf")})
+    obs = core.reset_observation()
+    done = np.zeros(len(seeds), bool)
+    episode_start = np.ones(len(seeds), bool)
+    state = None
+    for _ in range(core.max_steps):
+        action, state = policy.predict(obs, state=state, episode_start=episode_start, deterministic=True)
+        obs, _, term, trunc = core.step(np.asarray(action, dtype=np.float64))
+        episode_start[:] = False
+        done |= term | trunc
+        if done.all():
+            break
+    return core, [core.episode_records(i) for i in range(len(seeds))]
+
+
+def run_metrics(sc: SuiteScenario, core, recs: list[np.ndarray]) -> list[dict]:
+    """One row of metrics per seed."""
+    from raukf_gym.filter import kernel as K
+    from raukf_gym.metrics import MetricWindows, episode_metrics
+
+    rows = []
+    dt = core.cfg.scenario.dt_s
+    w0, w1 = sc.window()
+    for i, rec in enumerate(recs):
+        scen = core.scenarios[i]
+        t = (np.arange(rec.shape[0]) + 1) * dt
+        fw = [(f.t_start_s, f.t_start_s + f.duration_s) for f in scen.faults]
+        if fw:
+            f0, f1 = min(a for a, _ in fw), max(b for _, b in fw)
+            fault_window = (f0, min(f1 + sc.fault_tail_s, sc.duration_s))
+            healthy = (w0, f0) if f0 > w0 else (min(f1 + sc.fault_tail_s, w1 - dt), w1)
+        else:
+            fault_window = (w0, w1)
+            healthy = (w0, w1)
+        windows = MetricWindows(
+            steady_state_s=(w0, w1),
+            fault_window_s=fault_window,
+            q_median_last_s=min(10000.0, sc.duration_s),
+            false_alarm_window_s=healthy if healthy[0] < healthy[1] else (w0, w1),
+        )
+        if rec.shape[0] == 0:
+            rec = np.full((1, K.N_REC), np.nan)
+            t = np.array([dt])
+        m = episode_metrics(rec[None], t, windows, fw, core.bf.counters[i : i + 1], core.bf.diverged[i : i + 1])
+        err = rec[:, K.REC_ERR]
+        rows.append(
+            {
+                "attitude_rmse_deg": float(m["ss_rmse_deg"][0]),
+                "whole_rmse_deg": float(np.sqrt(np.nanmean(err**2))),
+                "fault_window_max_deg": float(m["fault_window_max_deg"][0]) if fw else float("nan"),
+                "reconvergence_s": float(m["reconvergence_s"][0]),
+                "nees_mean": float(m["nees_mean"][0]),
+                "detection_delay_s": float(m["detection_delay_s"][0]),
+                "false_alarm_rate": float(m["false_alarm_rate"][0]),
+                "diverged": bool(core.bf.diverged[i]),
+                "fault_kind": scen.faults[0].kind if scen.faults else "",
+            }
+        )
+    return rows
+
+
+def _job(args) -> list[dict]:
+    suite, sc, spec, seeds = args
+    env_cfg = scenario_env_config(suite, sc)
+    policy = policy_from_spec(spec, env_cfg)
+    faults = sc.faults
+
+    def scenario_fn(rng, options):
+        s = draw_scenario(env_cfg, rng)
+        return dataclasses.replace(s, faults=faults) if faults else s
+
+    t0 = time.perf_counter()
+    core, recs = run_episodes(env_cfg, policy, seeds, scenario_fn)
+    rows = run_metrics(sc, core, recs)
+    el = time.perf_counter() - t0
+    label = policy_label(spec)
+    return [{"scenario": sc.name, "policy": label, "seed": int(s), **r, "job_s": el} for s, r in zip(seeds, rows)]
+
+
+def run_campaign(suite: SuiteConfig, specs: Sequence[str], seeds: int | None = None, workers: int = 2, progress: bool = True) -> list[dict]:
+    """Every (scenario, policy) job; returns the per-run rows."""
+    from tqdm.auto import tqdm
+
+    n = seeds or suite.seeds
+    seed_list = [suite.base_seed + i for i in range(n)]
+    jobs = [(suite, sc, spec, seed_list) for sc in suite.scenarios for spec in specs]
+    rows: list[dict] = []
+    bar = tqdm(total=len(jobs), desc="evaluate", unit="job", disable=not progress)
+    if workers <= 1:
+        for j in jobs:
+            rows += _job(j)
+            bar.update()
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+            for r in ex.map(_job, jobs):
+                rows += r
+                bar.update()
+    bar.close()
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# statistics and output
+# ---------------------------------------------------------------------------------------------
+
+METRICS = ["attitude_rmse_deg", "whole_rmse_deg", "fault_window_max_deg", "reconvergence_s", "nees_mean", "detection_delay_s", "false_alarm_rate"]
+
+
+def mean_ci(x: np.ndarray, level: float = 0.95) -> tuple[float, float]:
+    """Mean and half-width of its Student-t confidence interval (finite values only)."""
+    from scipy.stats import t as student
+
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return float("nan"), float("nan")
+    if x.size == 1:
+        return float(x[0]), float("nan")
+    h = student.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size)
+    return float(x.mean()), float(h)
+
+
+def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
+    """Paired comparison of ``a`` against ``b`` (same seeds): mean difference, its CI, Wilcoxon p."""
+    from scipy.stats import wilcoxon
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    d = a[ok] - b[ok]
+    mean, h = mean_ci(d)
+    if d.size >= 2 and np.any(d != 0):
+        p = float(wilcoxon(a[ok], b[ok]).pvalue)
+    else:
+        p = 1.0
+    ratio = float(np.mean(a[ok]) / np.mean(b[ok])) if ok.any() and np.mean(b[ok]) != 0 else float("nan")
+    return {"diff": mean, "diff_ci": h, "p": p, "ratio": ratio, "n": int(d.size)}
+
+
+def summarize(rows: list[dict], baseline: str = "paper") -> dict:
+    """Nested summary: scenario -> policy -> metric -> {mean, ci, vs_paper}."""
+    out: dict = {}
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    for sc in scenarios:
+        out[sc] = {}
+        base = {r["seed"]: r for r in rows if r["scenario"] == sc and r["policy"] == baseline}
+        for pol in policies:
+            runs = {r["seed"]: r for r in rows if r["scenario"] == sc and r["policy"] == pol}
+            seeds = sorted(runs)
+            entry = {}
+            for m in METRICS:
+                vals = np.array([runs[s][m] for s in seeds], float)
+                mean, h = mean_ci(vals)
+                e = {"mean": mean, "ci95": h}
+                if base and pol != baseline:
+                    e["vs_" + baseline] = paired_test(vals, np.array([base[s][m] for s in seeds], float))
+                entry[m] = e
+            entry["diverged"] = int(sum(runs[s]["diverged"] for s in seeds))
+            out[sc][pol] = entry
+    return out
+
+
+def overall(rows: list[dict], policy: str, baseline: str, metric: str = "attitude_rmse_deg") -> dict:
+    """Paired comparison over every (scenario, seed) run of the suite."""
+    a = {(r["scenario"], r["seed"]): r[metric] for r in rows if r["policy"] == policy}
+    b = {(r["scenario"], r["seed"]): r[metric] for r in rows if r["policy"] == baseline}
+    keys = sorted(set(a) & set(b))
+    return paired_test(np.array([a[k] for k in keys]), np.array([b[k] for k in keys]))
+
+
+def targets(rows: list[dict], summary: dict, learned: str = "learned") -> list[dict]:
+    """Issue targets for the learned policy, each with its measured numbers."""
+    pols = {r["policy"] for r in rows}
+    if learned not in pols or "paper" not in pols:
+        return []
+    out = []
+    o = overall(rows, learned, "paper")
+    out.append({
+        "target": "mean attitude RMSE over the suite <= 0.7 x the paper policy's (paired, p < 0.01)",
+        "passed": bool(o["ratio"] <= 0.7 and o["p"] < 0.01),
+        "measured": f"ratio {o['ratio']:.3f}, Wilcoxon p = {o['p']:.2g} over {o['n']} paired runs",
+    })
+    worst = []
+    for sc, pols_ in summary.items():
+        e = pols_.get(learned, {})
+        for m in ("attitude_rmse_deg", "fault_window_max_deg"):
+            v = e.get(m, {}).get("vs_paper")
+            if v and np.isfinite(v["ratio"]):
+                worst.append((v["ratio"], sc, m))
+    worst.sort(reverse=True)
+    if worst:
+        r, sc, m = worst[0]
+        out.append({
+            "target": "no test scenario more than 5 % worse than the paper policy (RMSE or fault-window max)",
+            "passed": bool(r <= 1.05),
+            "measured": f"worst: {sc} {m} ratio {r:.3f}",
+        })
+    if "best_constant" in pols:
+        o = overall(rows, learned, "best_constant")
+        out.append({
+            "target": "learned at least as good as the best constant (paired mean RMSE difference <= 0)",
+            "passed": bool(o["diff"] <= 0),
+            "measured": f"mean difference {o['diff']:+.5f} deg (95% CI ±{o['diff_ci']:.5f}), ratio {o['ratio']:.3f}, Wilcoxon p = {o['p']:.2g}",
+        })
+    return out
+
+
+def _fmt(v: float, d: int = 4) -> str:
+    if v is None or not np.isfinite(v):
+        return "-"
+    return f"{v:.{d}g}"
+
+
+def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, command: str, elapsed_s: float, target_rows: list[dict]) -> str:
+    pols = list(dict.fromkeys(r["policy"] for r in rows))
+    n = len({r["seed"] for r in rows})
+    lines = [
+        "# Evaluation: learned vs paper vs best constant vs UKF",
+        "",
+        f"Made by `{command}` in {elapsed_s:.0f} s ({time.strftime('%Y-%m-%d', time.gmtime())}). {n} paired seeds per scenario "
+        f"(from {suite.base_seed}); every policy sees the same truth, noise and faults. Cells: mean ± 95 % CI half-width; "
+        "in brackets the ratio to the paper policy's mean and the paired Wilcoxon p-value.",
+        "",
+    ]
+    if target_rows:
+        lines += ["## Targets", "", "| target | result | measured |", "|---|---|---|"]
+        for t in target_rows:
+            lines.append(f"| {t['target']} | {'PASS' if t['passed'] else 'FAIL'} | {t['measured']} |")
+        lines.append("")
+    lines += ["## Over the whole suite (paired over every scenario and seed)", "", "| policy | mean attitude RMSE [deg] | ratio to paper | Wilcoxon p |", "|---|---|---|---|"]
+    for p in pols:
+        vals = [r["attitude_rmse_deg"] for r in rows if r["policy"] == p]
+        m, _ = mean_ci(np.array(vals))
+        if p == "paper":
+            lines.append(f"| {p} | {_fmt(m)} | 1 | - |")
+        else:
+            o = overall(rows, p, "paper")
+            lines.append(f"| {p} | {_fmt(m)} | {_fmt(o['ratio'], 3)} | {_fmt(o['p'], 2)} |")
+    for metric, label in (("attitude_rmse_deg", "Attitude RMSE [deg] over each scenario's RMSE window"), ("fault_window_max_deg", "Fault-window maximum error [deg]"), ("whole_rmse_deg", "Whole-episode RMSE [deg] (start-up transient included)")):
+        lines += ["", f"## {label}", "", "| scenario | " + " | ".join(pols) + " |", "|---|" + "---|" * len(pols)]
+        for sc, e in summary.items():
+            if metric == "fault_window_max_deg" and all(not np.isfinite(e[p][metric]["mean"]) for p in pols):
+                continue
+            cells = []
+            for p in pols:
+                v = e[p][metric]
+                c = f"{_fmt(v['mean'])} ± {_fmt(v['ci95'], 2)}"
+                if "vs_paper" in v:
+                    c += f" [{_fmt(v['vs_paper']['ratio'], 3)}, p={_fmt(v['vs_paper']['p'], 2)}]"
+                if e[p]["diverged"]:
+                    c += f" ({e[p]['diverged']} diverged)"
+                cells.append(c)
+            lines.append(f"| {sc} | " + " | ".join(cells) + " |")
+    nominal = [s.name for s in suite.scenarios if s.nominal]
+    if nominal and "oracle" in pols:
+        lines += ["", "## Ratio to the oracle UKF (analytic Q; the bound no flight filter reaches), nominal scenarios", "", "| scenario | " + " | ".join(p for p in pols if p != "oracle") + " |", "|---|" + "---|" * (len(pols) - 1)]
+        for sc in nominal:
+            o = summary[sc]["oracle"]["attitude_rmse_deg"]["mean"]
+            lines.append(f"| {sc} | " + " | ".join(_fmt(summary[sc][p]["attitude_rmse_deg"]["mean"] / o, 3) for p in pols if p != "oracle") + " |")
+    lines += ["", "## Scenarios", ""]
+    for s in suite.scenarios:
+        desc = "fixed paper scenario" if s.randomize is None else "drawn per seed from a distribution"
+        f = ", ".join(f"{x.kind} {x.axis} {x.size:g} at {x.t_start_s:.0f}-{x.t_start_s + x.duration_s:.0f} s" for x in s.faults) or ("drawn" if s.randomize is not None and s.randomize.faults.probability > 0 else "none")
+        lines.append(f"- `{s.name}`: {s.duration_s:.0f} s, {desc}; faults: {f}; RMSE window {s.window()[0]:.0f}-{s.window()[1]:.0f} s.")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(rows: list[dict], suite: SuiteConfig, out_dir: str, command: str, elapsed_s: float) -> list[str]:
+    os.makedirs(out_dir, exist_ok=True)
+    summary = summarize(rows)
+    target_rows = targets(rows, summary)
+    paths = []
+    cols = ["scenario", "policy", "seed", "fault_kind", *METRICS, "diverged"]
+    p = os.path.join(out_dir, "runs.csv")
+    write_csv_atomic(p, [{k: r[k] for k in cols} for r in rows], cols)
+    paths.append(p)
+    p = os.path.join(out_dir, "summary.json")
+    write_json_atomic(p, {"command": command, "elapsed_s": elapsed_s, "targets": target_rows, "summary": summary})
+    paths.append(p)
+    p = os.path.join(out_dir, "summary.md")
+    write_text_atomic(p, summary_markdown(rows, summary, suite, command, elapsed_s, target_rows))
+    paths.append(p)
+    paths += scenario_figures(rows, out_dir)
+    return paths
+
+
+def scenario_figures(rows: list[dict], out_dir: str) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    pols = list(dict.fromkeys(r["policy"] for r in rows))
+    for sc in dict.fromkeys(r["scenario"] for r in rows):
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        for ax, metric, label in ((axes[0], "attitude_rmse_deg", "attitude RMSE [deg]"), (axes[1], "fault_window_max_deg", "fault-window max [deg]")):
+            data = [[r[metric] for r in rows if r["scenario"] == sc and r["policy"] == p] for p in pols]
+            data = [[v for v in d if np.isfinite(v)] for d in data]
+            if not any(data):
+                ax.set_visible(False)
+                continue
+            ax.boxplot([d if d else [np.nan] for d in data], showmeans=True)
+            ax.set_xticks(range(1, len(pols) + 1), pols, rotation=25, fontsize=8)
+            ax.set_yscale("log")
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3, which="both")
+        fig.suptitle(f"{sc}: paired seeds")
+        fig.tight_layout()
+        p = os.path.join(out_dir, f"fig_{sc}.png")
+        save_figure_atomic(fig, p, dpi=100)
+        plt.close(fig)
+        paths.append(p)
+    return paths

@@ -1,0 +1,191 @@
+"""Agent scripts end to end at tiny budgets: train (save, load, resume), tune, evaluate."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+
+import numpy as np
+import pytest
+import yaml
+
+from agents import evaluate as evaluate_mod
+from agents import train as train_mod
+from agents import tune as tune_mod
+from raukf_gym.validation import ConfigError
+
+TINY_ENV = {"episode_duration_s": 1000.0, "decision_interval_s": 100.0}  # 10 env steps per episode
+
+
+@pytest.fixture(scope="module")
+def tiny_env_config(tmp_path_factory):
+    from raukf_gym.envs.config import env_config_from
+    from raukf_gym.validation import to_mapping
+
+    p = tmp_path_factory.mktemp("cfg") / "env.yaml"
+    p.write_text(yaml.safe_dump(to_mapping(env_config_from("configs/scenarios/train.yaml", **TINY_ENV))))
+    return str(p)
+
+
+def _train_args(tmp, env_cfg, **kw):
+    base = [
+        f"env_config={env_cfg}", "n_envs=4", "total_timesteps=256", "eval_every_steps=128", "eval_seeds=2",
+        "checkpoint_every_steps=128", f"out_dir={tmp}", "progress_bar=false", "name=tiny",
+        "algo_kwargs={n_steps: 32, batch_size: 64, n_epochs: 2}",
+    ]
+    return base + [f"{k}={v}" for k, v in kw.items()]
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory, tiny_env_config):
+    tmp = tmp_path_factory.mktemp("runs")
+    argv = []
+    for o in _train_args(tmp, tiny_env_config):
+        argv += ["--set", o]
+    assert train_mod.main(argv) == 0
+    return os.path.join(tmp, "tiny")
+
+
+def test_training_writes_a_complete_run(trained_run):
+    for f in ("model.zip", "vecnormalize.pkl", "config.yaml", "run.json", "metrics.csv", "learning_curve.png", "COMMAND.txt"):
+        assert os.path.exists(os.path.join(trained_run, f)), f
+    meta = json.load(open(os.path.join(trained_run, "run.json")))
+    assert meta["timesteps"] >= 256 and meta["algo"] == "ppo"
+    rows = list(csv.DictReader(open(os.path.join(trained_run, "metrics.csv"))))
+    assert len(rows) >= 2 and all(float(r["paper_rmse_deg"]) > 0 for r in rows)
+    cfg = yaml.safe_load(open(os.path.join(trained_run, "config.yaml")))
+    assert cfg["args"]["n_envs"] == 4 and cfg["env"]["episode_duration_s"] == 1000.0
+
+
+def test_loaded_model_predicts_deterministically(trained_run, tiny_env_config):
+    from raukf_gym.envs.config import env_config_from
+    from raukf_gym.evaluation import LearnedPolicy, run_episodes
+
+    pol = LearnedPolicy(trained_run)
+    obs = np.random.default_rng(0).normal(size=(5, 20)).astype(np.float32)
+    a1, _ = pol.predict(obs)
+    a2, _ = pol.predict(obs)
+    np.testing.assert_array_equal(a1, a2)
+    assert a1.shape == (5, 2)
+    cfg = env_config_from(tiny_env_config, record=True)
+    _, r1 = run_episodes(cfg, pol, [3, 4])
+    _, r2 = run_episodes(cfg, pol, [3, 4])
+    for x, y in zip(r1, r2):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_resume_continues_the_step_count(trained_run):
+    before = json.load(open(os.path.join(trained_run, "run.json")))["timesteps"]
+    assert train_mod.main(["--resume", trained_run, "--set", "total_timesteps=512"]) == 0
+    meta = json.load(open(os.path.join(trained_run, "run.json")))
+    assert meta["timesteps"] >= 512 > before
+    assert len(meta["sessions"]) == 2
+    steps = [int(r["timesteps"]) for r in csv.DictReader(open(os.path.join(trained_run, "metrics.csv")))]
+    assert steps == sorted(steps) and steps[-1] >= 512
+
+
+def test_bad_training_args():
+    with pytest.raises(ConfigError, match="algo"):
+        train_mod.main(["--set", "algo=dqn"])
+    with pytest.raises(ConfigError, match="unknown key"):
+        train_mod.main(["--set", "n_env=4"])
+
+
+def test_tune_finds_a_setting_and_writes_its_files(tmp_path, tiny_env_config):
+    argv = []
+    for o in (f"env_config={tiny_env_config}", "n_trials=6", "episodes=3", "n_jobs=1", f"out_dir={tmp_path}"):
+        argv += ["--set", o]
+    assert tune_mod.main(argv) == 0
+    best = json.load(open(tmp_path / "best_constant.json"))
+    assert best["objective_mean_rmse_deg"] <= best["paper_mean_rmse_deg"] + 1e-12  # the paper setting is trial 0
+    assert 1e-4 <= best["gamma"] <= 1.0 and 1.0 <= best["chi2_threshold"] <= 1000.0
+    assert len(list(csv.DictReader(open(tmp_path / "trials.csv")))) == 6
+    assert (tmp_path / "tuning.png").exists()
+
+
+@pytest.fixture()
+def tiny_suite(tmp_path, tiny_env_config):
+    suite = {
+        "env_config": tiny_env_config,
+        "seeds": 2,
+        "base_seed": 1000,
+        "scenarios": [
+            {"name": "nominal", "duration_s": 1000.0, "randomize": {"faults": {"probability": 0.0}}, "nominal": True},
+            {"name": "fault", "duration_s": 1000.0, "randomize": None,
+             "faults": [{"kind": "mag_bias_step", "axis": "x", "t_start_s": 600.0, "duration_s": 100.0, "size": 20000.0}]},
+        ],
+    }
+    p = tmp_path / "suite.yaml"
+    p.write_text(yaml.safe_dump(suite))
+    return str(p)
+
+
+def test_evaluation_of_a_tiny_suite_writes_all_its_files(tmp_path, tiny_suite, trained_run):
+    out = tmp_path / "eval"
+    best = tmp_path / "best.json"
+    best.write_text(json.dumps({"gamma": 0.008, "chi2_threshold": 2.0}))
+    pols = ["paper", "ukf", "oracle", f"best_constant:{best}", f"model:{trained_run}"]
+    assert evaluate_mod.main(["--suite", tiny_suite, "--policies", *pols, "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    for f in ("runs.csv", "summary.md", "summary.json", "fig_nominal.png", "fig_fault.png"):
+        assert (out / f).exists(), f
+    rows = list(csv.DictReader(open(out / "runs.csv")))
+    assert len(rows) == 2 * 5 * 2
+    assert {r["policy"] for r in rows} == {"paper", "ukf", "oracle", "best_constant", "learned"}
+    # paired: the same seeds for every policy
+    per_policy = {}
+    for r in rows:
+        per_policy.setdefault((r["scenario"], r["policy"]), set()).add(r["seed"])
+    assert len({frozenset(v) for v in per_policy.values()}) == 1
+    assert next(iter(per_policy.values())) == {"1000", "1001"}
+    fault_rows = [r for r in rows if r["scenario"] == "fault"]
+    assert all(float(r["fault_window_max_deg"]) > 0 for r in fault_rows)
+    summary = json.load(open(out / "summary.json"))
+    assert "vs_paper" in summary["summary"]["fault"]["learned"]["attitude_rmse_deg"]
+    assert {t["target"][:20] for t in summary["targets"]}
+    md = (out / "summary.md").read_text()
+    assert "Ratio to the oracle UKF" in md and "| nominal |" in md
+
+
+def test_workers_give_the_same_rows_as_serial(tmp_path, tiny_suite):
+    from raukf_gym.evaluation import load_suite, run_campaign
+
+    suite = load_suite(tiny_suite)
+    a = run_campaign(suite, ["paper", "constant:gamma=0.02,chi2_threshold=3"], workers=1, progress=False)
+    b = run_campaign(suite, ["paper", "constant:gamma=0.02,chi2_threshold=3"], workers=2, progress=False)
+    key = lambda r: (r["scenario"], r["policy"], r["seed"])  # noqa: E731
+    assert len(a) == len(b) == 2 * 2 * 2
+    for x, y in zip(sorted(a, key=key), sorted(b, key=key)):
+        for k in x:
+            if k != "job_s":
+                np.testing.assert_equal(x[k], y[k], err_msg=k)  # NaN == NaN here
+
+
+@pytest.mark.parametrize(
+    "patch, words",
+    [
+        ({"scenarios": [{"name": "a", "faults": [{"kind": "bogus"}]}]}, ["suite.scenarios[0].faults[0].kind", "mag_bias_step"]),
+        ({"scenarios": [{"name": "a", "duration_s": -5.0}]}, ["suite.scenarios[0].duration_s"]),
+        ({"scenarios": [{"name": "a"}, {"name": "a"}]}, ["duplicate names", "'a'"]),
+        ({"scenarios": [{"name": "a", "nominal": True, "faults": [{"kind": "mag_zero", "t_start_s": 100.0}]}]}, ["suite.scenarios[0].nominal"]),
+        ({"scenarios": [{"name": "a", "rmse_window_s": [5.0, 1e9]}]}, ["suite.scenarios[0].rmse_window_s"]),
+        ({"scenarios": [{"name": "a", "randomize": {"mag_sigma_nT": [5.0]}}]}, ["suite.scenarios[0].randomize.mag_sigma_nT", "2 entries"]),
+        ({"seeds": 0}, ["suite.seeds"]),
+        ({"scenario": []}, ["suite.scenario", "unknown key"]),
+    ],
+)
+def test_malformed_suite_names_the_entry(tmp_path, patch, words):
+    from raukf_gym.evaluation import load_suite
+
+    p = tmp_path / "bad.yaml"
+    p.write_text(yaml.safe_dump({"seeds": 2, **patch}))
+    with pytest.raises(ConfigError) as exc:
+        load_suite(str(p))
+    for w in words:
+        assert w in str(exc.value), (w, str(exc.value))
+
+
+def test_unknown_policy_fails_before_any_episode(tmp_path, tiny_suite):
+    with pytest.raises(ValueError, match="unknown policy"):
+        evaluate_mod.main(["--suite", tiny_suite, "--policies", "paper", "greedy", "--out", str(tmp_path / "e"), "--quiet"])
+    assert not (tmp_path / "e").exists()
