@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import platform
-import sys
 import time
 from dataclasses import dataclass, field
 
@@ -375,6 +374,3 @@ def write_results(res: BenchmarkResult, out_dir: str | None = None, figures: boo
         paths += benchmark_figures(res, out_dir)
     return paths
 
-
-def command_line() -> str:
-    return " ".join(["raukf-gym"] + sys.argv[1:]) if sys.argv and sys.argv[0].endswith("raukf-gym") else " ".join(sys.argv)

@@ -15,20 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from raukf_gym.sim.orbit import MU_EARTH_KM3_S2
-
-
-@njit(cache=True, inline="always")
-def _position(t, orbit_p, trig, out):
-    """Circular-orbit position [km] at ``t`` with the constant angle terms precomputed in ``trig``
-    (cos i, sin i, cos RAAN, sin RAAN); same formula as :func:`raukf_gym.sim.orbit.position_eci_km`."""
-    u = orbit_p[4] + orbit_p[1] * t
-    cu = np.cos(u)
-    su = np.sin(u)
-    r = orbit_p[0]
-    out[0] = r * (trig[2] * cu - trig[3] * su * trig[0])
-    out[1] = r * (trig[3] * cu + trig[2] * su * trig[0])
-    out[2] = r * (su * trig[1])
+from raukf_gym.sim.orbit import MU_EARTH_KM3_S2, position_eci_km
 
 
 @njit(cache=True)
@@ -88,11 +75,15 @@ def integrate_attitude(q0, w0, J, dt, n_steps, substeps, orbit_p, gg, q_out, w_o
     k4w = np.empty(3)
     qs = np.empty(4)
     ws = np.empty(3)
-    trig = np.array([np.cos(orbit_p[2]), np.sin(orbit_p[2]), np.cos(orbit_p[3]), np.sin(orbit_p[3])])
+    trig = np.empty(4)
+    trig[0] = np.cos(orbit_p[2])
+    trig[1] = np.sin(orbit_p[2])
+    trig[2] = np.cos(orbit_p[3])
+    trig[3] = np.sin(orbit_p[3])
     r0 = np.empty(3)
     rh = np.empty(3)
     r1 = np.empty(3)
-    _position(0.0, orbit_p, trig, r0)
+    position_eci_km(0.0, orbit_p, trig, r0)
     for i in range(4):
         q_out[0, i] = q[i]
     for i in range(3):
@@ -104,8 +95,8 @@ def integrate_attitude(q0, w0, J, dt, n_steps, substeps, orbit_p, gg, q_out, w_o
         for s in range(substeps):
             t = k * dt + s * h
             if gg:
-                _position(t + 0.5 * h, orbit_p, trig, rh)
-                _position(t + h, orbit_p, trig, r1)
+                position_eci_km(t + 0.5 * h, orbit_p, trig, rh)
+                position_eci_km(t + h, orbit_p, trig, r1)
             _derivs(q, w, J, r0, gg, k1q, k1w)
             for i in range(4):
                 qs[i] = q[i] + 0.5 * h * k1q[i]

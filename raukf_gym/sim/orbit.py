@@ -80,19 +80,25 @@ def gmst_rad(t_utc: _dt.datetime) -> float:
     return float(np.radians(deg % 360.0))
 
 
-@njit(cache=True)
-def position_eci_km(t, radius_km, n_rad_s, incl_rad, raan_rad, u0_rad, out):
-    """Satellite position in ``I`` [km] at time ``t`` [s]."""
-    u = u0_rad + n_rad_s * t
+def orbit_constants(orbit: OrbitParams) -> tuple[np.ndarray, np.ndarray]:
+    """``orbit_p = (radius_km, n_rad_s, incl_rad, raan_rad, u0_rad)`` and ``trig = (cos i, sin i,
+    cos RAAN, sin RAAN)`` for :func:`position_eci_km`."""
+    i, om = np.radians(orbit.inclination_deg), np.radians(orbit.raan_deg)
+    orbit_p = np.array([orbit.radius_km, orbit.mean_motion_rad_s, i, om, np.radians(orbit.arg_latitude_deg)])
+    return orbit_p, np.array([np.cos(i), np.sin(i), np.cos(om), np.sin(om)])
+
+
+@njit(cache=True, inline="always")
+def position_eci_km(t, orbit_p, trig, out):
+    """Satellite position in ``I`` [km] at time ``t`` [s] (compiled; the angle terms of the
+    inclination and RAAN precomputed in ``trig``, see :func:`orbit_constants`)."""
+    u = orbit_p[4] + orbit_p[1] * t
     cu = np.cos(u)
     su = np.sin(u)
-    ci = np.cos(incl_rad)
-    si = np.sin(incl_rad)
-    co = np.cos(raan_rad)
-    so = np.sin(raan_rad)
-    out[0] = radius_km * (co * cu - so * su * ci)
-    out[1] = radius_km * (so * cu + co * su * ci)
-    out[2] = radius_km * (su * si)
+    r = orbit_p[0]
+    out[0] = r * (trig[2] * cu - trig[3] * su * trig[0])
+    out[1] = r * (trig[3] * cu + trig[2] * su * trig[0])
+    out[2] = r * (su * trig[1])
 
 
 def orbit_positions_eci_km(orbit: OrbitParams, t_s: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from raukf_gym.quaternion import quat_from_euler321, quat_mult, rotate
 from raukf_gym.sim.attitude import integrate_attitude
 from raukf_gym.sim.faults import DEG_H_TO_RAD_S, apply_mag_faults, gyro_bias_offsets
 from raukf_gym.sim.field import orbit_field_eci_nT
-from raukf_gym.sim.orbit import lvlh_quaternion
+from raukf_gym.sim.orbit import lvlh_quaternion, orbit_constants
 from raukf_gym.sim.scenario import ScenarioConfig
 
 #: Arrays of a trajectory file, with shapes (no batch axis), units and frames (README table).
@@ -143,10 +143,7 @@ def generate_trajectory(sc: ScenarioConfig, seed: int) -> Trajectory:
         q0 = _random_quaternion(rng_att)
     w0 = np.array(sc.spacecraft.initial_rate_rad_s, dtype=float)
     J = np.array(sc.spacecraft.inertia_kg_m2, dtype=float)
-    o = sc.orbit
-    orbit_p = np.array(
-        [o.radius_km, o.mean_motion_rad_s, np.radians(o.inclination_deg), np.radians(o.raan_deg), np.radians(o.arg_latitude_deg)]
-    )
+    orbit_p, _ = orbit_constants(sc.orbit)
     q_true = np.empty((n + 1, 4))
     w_true = np.empty((n + 1, 3))
     w_mean = np.empty((n, 3))

@@ -181,3 +181,21 @@ def test_jitter_retry_recovers_a_nearly_singular_covariance(short_traj, filter_c
     bf.run(traj, 10)
     assert bf.counters[0, K.CNT_JITTER] == 2
     assert not bf.diverged[0]
+
+
+def test_dipole_model_mismatch_changes_only_the_filter_side_and_degrades_it():
+    from raukf_gym.sim.scenario import FieldConfig
+
+    sc = dataclasses.replace(ScenarioConfig(), duration_s=6000.0)
+    sc_mm = dataclasses.replace(sc, field=FieldConfig(filter_model="dipole"))
+    a, b = generate_batch(sc, [3]), generate_batch(sc_mm, [3])
+    np.testing.assert_array_equal(a.mag_nT, b.mag_nT)  # the truth and the readings are the same
+    np.testing.assert_array_equal(a.b_ref_I_nT, b.b_ref_I_nT)
+    diff = np.linalg.norm(a.b_ref_filter_I_nT - b.b_ref_filter_I_nT, axis=2)
+    assert np.median(diff) > 1000.0  # nT: the higher IGRF degrees the dipole leaves out
+    t = a.t_s[0, 1:]
+    errs = []
+    for tr in (a, b):
+        _, out = _run(sc, FilterConfig(), tr, "raukf")
+        errs.append(np.sqrt(np.mean(out.rec[0, t >= 3000.0, K.REC_ERR] ** 2)))
+    assert errs[1] > 2.0 * errs[0], errs
