@@ -4,7 +4,9 @@
 
 Reads top to bottom: args -> vector env -> VecNormalize -> SB3 algorithm -> callbacks
 (checkpoints, held-out evaluation) -> learn -> save. A run writes ``results/runs/<name>/``:
-``model.zip``, ``vecnormalize.pkl``, ``config.yaml`` (these args and the env config),
+``model.zip`` and ``vecnormalize.pkl`` (the final policy), ``best_model.zip``,
+``best_vecnormalize.pkl`` and ``best.json`` (the policy with the lowest held-out RMSE ratio, selected
+on held-out episodes of the training distribution), ``config.yaml`` (these args and the env config),
 ``run.json`` (steps, time, command), ``metrics.csv`` (held-out evaluation during training),
 ``learning_curve.png``, and (not committed) ``checkpoints/`` and ``tb/`` (TensorBoard).
 """
@@ -48,6 +50,8 @@ class Args:
     """seeds SB3, torch and the sub-envs (seed + i)"""
     algo_kwargs: dict = field(default_factory=dict)
     """keyword arguments of the SB3 algorithm (learning_rate, n_steps, ...)"""
+    lr_schedule: str = "constant"
+    """constant, or linear: learning_rate decays linearly to 0 over total_timesteps"""
     normalize_obs: bool = True
     normalize_reward: bool = True
     clip_obs: float = 10.0
@@ -64,6 +68,8 @@ class Args:
     def check(self) -> None:
         if self.algo not in ("ppo", "sac"):
             raise ConfigError(f"algo = {self.algo!r}: allowed 'ppo' or 'sac'")
+        if self.lr_schedule not in ("constant", "linear"):
+            raise ConfigError(f"lr_schedule = {self.lr_schedule!r}: allowed 'constant' or 'linear'")
         for k in ("n_envs", "total_timesteps", "eval_every_steps", "eval_seeds", "checkpoint_every_steps", "torch_threads"):
             if getattr(self, k) < 1:
                 raise ConfigError(f"{k} = {getattr(self, k)} is out of range: allowed >= 1")
@@ -127,6 +133,9 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
             self.next_ckpt = (n // args.checkpoint_every_steps + 1) * args.checkpoint_every_steps
 
         def evaluate(self) -> None:
+            if self.model.num_timesteps == getattr(self, "last_eval", None):
+                return  # already evaluated at this step count (e.g. the time budget ended on it)
+            self.last_eval = self.model.num_timesteps
             rmse = heldout_rmse(env_cfg, NormalizedModel(self.model, vecnorm_getter()), seeds)
             ratio = float(np.nanmean(rmse) / np.nanmean(paper_rmse))
             row = {
@@ -145,6 +154,15 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
                 w.writerow(row)
             self.logger.record("eval/heldout_rmse_deg", row["heldout_rmse_deg"])
             self.logger.record("eval/rmse_ratio_to_paper", ratio)
+            if ratio < getattr(self, "best_ratio", np.inf):
+                # model selection on the held-out episodes of the training distribution (never the test suite)
+                self.best_ratio = ratio
+                self.model.save(os.path.join(run_dir, "best_model.zip"))
+                vn = vecnorm_getter()
+                if vn is not None:
+                    vn.save(os.path.join(run_dir, "best_vecnormalize.pkl"))
+                with open(os.path.join(run_dir, "best.json"), "w") as fh:
+                    json.dump(row, fh, indent=2)
 
         def save_checkpoint(self) -> None:
             d = os.path.join(run_dir, "checkpoints")
@@ -246,7 +264,11 @@ def train(args: Args, resume: str | None = None, command: str = "") -> str:
         if args.normalize_obs or args.normalize_reward:
             venv = VecNormalize(venv, norm_obs=args.normalize_obs, norm_reward=args.normalize_reward, clip_obs=args.clip_obs, gamma=args.algo_kwargs.get("gamma", 0.99))
         # 2. algorithm
-        model = algo_cls("MlpPolicy", venv, seed=args.seed, device="cpu", tensorboard_log=os.path.join(run_dir, "tb"), verbose=0, **args.algo_kwargs)
+        kwargs = dict(args.algo_kwargs)
+        if args.lr_schedule == "linear":
+            lr0 = float(kwargs.get("learning_rate", 3e-4))
+            kwargs["learning_rate"] = lambda progress_remaining: lr0 * progress_remaining
+        model = algo_cls("MlpPolicy", venv, seed=args.seed, device="cpu", tensorboard_log=os.path.join(run_dir, "tb"), verbose=0, **kwargs)
         with open(os.path.join(run_dir, "config.yaml"), "w") as fh:
             yaml.safe_dump({"args": dataclasses.asdict(args), "env": to_mapping(env_cfg)}, fh, sort_keys=False)
     vecnorm = venv if isinstance(venv, VecNormalize) else None

@@ -119,11 +119,14 @@ class LearnedPolicy:
 
     variant = "raukf"
 
-    def __init__(self, run_dir: str, name: str | None = None):
+    def __init__(self, run_dir: str, name: str | None = None, which: str = "final"):
         import pickle
 
         from stable_baselines3 import PPO, SAC
 
+        if which not in ("final", "best"):
+            raise ValueError(f"model {run_dir!r}: which = {which!r}, allowed 'final' or 'best'")
+        prefix = "best_" if which == "best" else ""
         self.run_dir = run_dir
         meta_path = os.path.join(run_dir, "run.json")
         algo = "ppo"
@@ -131,9 +134,9 @@ class LearnedPolicy:
             with open(meta_path) as fh:
                 algo = json.load(fh).get("algo", "ppo")
         cls = {"ppo": PPO, "sac": SAC}[algo]
-        self.model = cls.load(os.path.join(run_dir, "model.zip"), device="cpu")
+        self.model = cls.load(os.path.join(run_dir, f"{prefix}model.zip"), device="cpu")
         self.obs_rms = None
-        p = os.path.join(run_dir, "vecnormalize.pkl")
+        p = os.path.join(run_dir, f"{prefix}vecnormalize.pkl")
         if os.path.exists(p):
             with open(p, "rb") as fh:
                 vn = pickle.load(fh)
@@ -153,11 +156,12 @@ class LearnedPolicy:
 
 def policy_from_spec(spec: str, env_cfg: EnvConfig):
     """``paper | ukf | q_only | r_only | oracle | random | constant:gamma=G,chi2_threshold=T
-    | best_constant[:PATH] | model:RUN_DIR``."""
+    | best_constant[:PATH] | model:RUN_DIR[@best]`` (``@best``: the run's held-out-selected model)."""
     from raukf_gym.policies import make_policy
 
     if spec.startswith("model:"):
-        return LearnedPolicy(_resolve(spec.split(":", 1)[1]), name=None)
+        path, _, which = spec.split(":", 1)[1].partition("@")
+        return LearnedPolicy(_resolve(path), which=which or "final")
     if spec.startswith("best_constant"):
         path = spec.split(":", 1)[1] if ":" in spec else "results/tuning/best_constant.json"
         with open(_resolve(path)) as fh:
@@ -174,12 +178,21 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
     return make_policy(spec, env_cfg)
 
 
-def policy_label(spec: str) -> str:
-    if spec.startswith("model:"):
-        return "learned"
-    if spec.startswith("best_constant"):
-        return "best_constant"
-    return spec
+def policy_labels(specs: Sequence[str]) -> dict[str, str]:
+    """Table names: ``learned`` for the one model (``learned:<run>[@best]`` when there are several),
+    ``best_constant``, else the spec itself."""
+    models = [s for s in specs if s.startswith("model:")]
+    out = {}
+    for spec in specs:
+        if spec.startswith("model:"):
+            out[spec] = "learned" if len(models) == 1 else "learned:" + os.path.basename(os.path.normpath(spec[6:]))
+        elif spec.startswith("best_constant"):
+            out[spec] = "best_constant"
+        else:
+            out[spec] = spec
+    if len(set(out.values())) != len(out):
+        raise ValueError(f"policies with the same table name: {specs}")
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -258,7 +271,7 @@ def run_metrics(sc: SuiteScenario, core, recs: list[np.ndarray]) -> list[dict]:
 
 
 def _job(args) -> list[dict]:
-    suite, sc, spec, seeds = args
+    suite, sc, spec, label, seeds = args
     env_cfg = scenario_env_config(suite, sc)
     policy = policy_from_spec(spec, env_cfg)
     faults = sc.faults
@@ -271,7 +284,6 @@ def _job(args) -> list[dict]:
     core, recs = run_episodes(env_cfg, policy, seeds, scenario_fn)
     rows = run_metrics(sc, core, recs)
     el = time.perf_counter() - t0
-    label = policy_label(spec)
     return [{"scenario": sc.name, "policy": label, "seed": int(s), **r, "job_s": el} for s, r in zip(seeds, rows)]
 
 
@@ -281,7 +293,8 @@ def run_campaign(suite: SuiteConfig, specs: Sequence[str], seeds: int | None = N
 
     n = seeds or suite.seeds
     seed_list = [suite.base_seed + i for i in range(n)]
-    jobs = [(suite, sc, spec, seed_list) for sc in suite.scenarios for spec in specs]
+    labels = policy_labels(specs)
+    jobs = [(suite, sc, spec, labels[spec], seed_list) for sc in suite.scenarios for spec in specs]
     rows: list[dict] = []
     bar = tqdm(total=len(jobs), desc="evaluate", unit="job", disable=not progress)
     if workers <= 1:
@@ -405,6 +418,12 @@ def targets(rows: list[dict], summary: dict, learned: str = "learned") -> list[d
     return out
 
 
+def _median(rows: list[dict], scenario: str, policy: str, metric: str = "attitude_rmse_deg") -> float:
+    v = np.array([r[metric] for r in rows if r["scenario"] == scenario and r["policy"] == policy], float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else float("nan")
+
+
 def _fmt(v: float, d: int = 4) -> str:
     if v is None or not np.isfinite(v):
         return "-"
@@ -453,10 +472,26 @@ def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, comman
             lines.append(f"| {sc} | " + " | ".join(cells) + " |")
     nominal = [s.name for s in suite.scenarios if s.nominal]
     if nominal and "oracle" in pols:
-        lines += ["", "## Ratio to the oracle UKF (analytic Q; the bound no flight filter reaches), nominal scenarios", "", "| scenario | " + " | ".join(p for p in pols if p != "oracle") + " |", "|---|" + "---|" * (len(pols) - 1)]
+        others = [p for p in pols if p != "oracle"]
+        lines += [
+            "",
+            "## Ratio to the oracle UKF (analytic Q; the bound no flight filter reaches), nominal scenarios",
+            "",
+            "Ratio of mean RMSEs, and in brackets of median RMSEs. The oracle's tiny Q leaves it no margin in the",
+            "large-error start: on some drawn episodes it locks onto a wrong magnetometer bias and never recovers",
+            "(results/benchmark/README.md), so its mean is not a bound there; the median ratio is the comparison.",
+            "",
+            "| scenario | " + " | ".join(others) + " |",
+            "|---|" + "---|" * len(others),
+        ]
         for sc in nominal:
             o = summary[sc]["oracle"]["attitude_rmse_deg"]["mean"]
-            lines.append(f"| {sc} | " + " | ".join(_fmt(summary[sc][p]["attitude_rmse_deg"]["mean"] / o, 3) for p in pols if p != "oracle") + " |")
+            om = _median(rows, sc, "oracle")
+            lines.append(
+                f"| {sc} | "
+                + " | ".join(f"{_fmt(summary[sc][p]['attitude_rmse_deg']['mean'] / o, 3)} [{_fmt(_median(rows, sc, p) / om, 3)}]" for p in others)
+                + " |"
+            )
     lines += ["", "## Scenarios", ""]
     for s in suite.scenarios:
         desc = "fixed paper scenario" if s.randomize is None else "drawn per seed from a distribution"

@@ -18,11 +18,12 @@ algo_kwargs:
   policy_kwargs:
     net_arch: [64, 64]
     log_std_init: -1.0        # start close to action 0 = the paper setting
+lr_schedule: linear           # learning_rate decays linearly to 0 over total_timesteps
 normalize_obs: true
 normalize_reward: true
 clip_obs: 10.0
 eval_every_steps: 100000
-eval_seeds: 16
+eval_seeds: 48                # held-out episodes: validation for the best-model pick
 eval_base_seed: 900000
 checkpoint_every_steps: 100000
 out_dir: results/runs

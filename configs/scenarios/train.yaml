@@ -50,9 +50,11 @@ randomize:
   faults:
     probability: 0.6
     kinds: [mag_bias_step, mag_drift, mag_noise, mag_spikes, mag_stuck, gyro_bias_step]
+    kind_weights: {gyro_bias_step: 2.0}   # twice as likely as each other kind: they need the opposite response
     axes: [x, y, z]
-    start_fraction: [0.4, 0.8]
+    start_fraction: [0.3, 0.8]
     duration_s: [50.0, 500.0]
+    gyro_duration_s: [500.0, 8000.0]
     bias_step_nT: [2000.0, 30000.0]
     drift_nT_s: [10.0, 200.0]
     noise_nT: [1000.0, 10000.0]

@@ -95,9 +95,13 @@ class FaultDistribution:
 
     probability: float = param(0.6, lo=0.0, hi=1.0, doc="chance that an episode has a fault")
     kinds: tuple[str, ...] = param(("mag_bias_step", "mag_drift", "mag_noise", "mag_spikes", "mag_stuck", "gyro_bias_step"), choices=FAULT_KINDS)
+    # gyro-bias steps twice as likely: a low threshold, best on healthy data, is the worst
+    # response to them (it stops the filter from trusting the magnetometer while the gyro is off)
+    kind_weights: dict[str, float] = param(default_factory=lambda: {"gyro_bias_step": 2.0}, doc="relative chance of a kind (unlisted kinds: 1)")
     axes: tuple[str, ...] = param(("x", "y", "z"), choices=AXES)
-    start_fraction: tuple[float, ...] = param((0.4, 0.8), lo=0.0, hi=1.0, length=2, doc="fault start as a fraction of the episode")
-    duration_s: tuple[float, ...] = param((50.0, 500.0), lo=1.0, length=2, doc="[s] log-uniform")
+    start_fraction: tuple[float, ...] = param((0.3, 0.8), lo=0.0, hi=1.0, length=2, doc="fault start as a fraction of the episode")
+    duration_s: tuple[float, ...] = param((50.0, 500.0), lo=1.0, length=2, doc="[s] log-uniform (magnetometer faults)")
+    gyro_duration_s: tuple[float, ...] = param((500.0, 8000.0), lo=1.0, length=2, doc="[s] log-uniform (gyro-bias steps)")
     bias_step_nT: tuple[float, ...] = param((2000.0, 30000.0), lo=0.0, length=2, doc="[nT] log-uniform, random sign")
     drift_nT_s: tuple[float, ...] = param((10.0, 200.0), lo=0.0, length=2, doc="[nT/s] log-uniform, random sign")
     noise_nT: tuple[float, ...] = param((1000.0, 10000.0), lo=0.0, length=2, doc="[nT] log-uniform")
@@ -106,7 +110,14 @@ class FaultDistribution:
     gyro_bias_step_deg_h: tuple[float, ...] = param((1.0, 20.0), lo=0.0, length=2, doc="[deg/h] log-uniform, random sign")
 
     def check(self, where: str) -> None:
-        for name in ("start_fraction", "duration_s", "bias_step_nT", "drift_nT_s", "noise_nT", "spike_nT", "scale", "gyro_bias_step_deg_h"):
+        for k, w in self.kind_weights.items():
+            if k not in FAULT_KINDS:
+                raise ConfigError(f"{where}.kind_weights.{k}: unknown fault kind; allowed {list(FAULT_KINDS)}")
+            if not (w >= 0 and np.isfinite(w)):
+                raise ConfigError(f"{where}.kind_weights.{k} = {w} is out of range: allowed 0 <= weight")
+        if sum(self.kind_weights.get(k, 1.0) for k in self.kinds) <= 0:
+            raise ConfigError(f"{where}.kind_weights: the kinds in use all have weight 0")
+        for name in ("start_fraction", "duration_s", "gyro_duration_s", "bias_step_nT", "drift_nT_s", "noise_nT", "spike_nT", "scale", "gyro_bias_step_deg_h"):
             a, b = getattr(self, name)
             if a > b:
                 raise ConfigError(f"{where}.{name} = [{a}, {b}] must have lo <= hi")
@@ -277,10 +288,11 @@ def draw_scenario(cfg: EnvConfig, rng: np.random.Generator) -> ScenarioConfig:
     )
     f = d.faults
     if rng.random() < f.probability:
-        kind = f.kinds[int(rng.integers(len(f.kinds)))]
+        w = np.array([f.kind_weights.get(k, 1.0) for k in f.kinds])
+        kind = f.kinds[int(np.searchsorted(np.cumsum(w / w.sum()), rng.random(), side="right").clip(0, len(w) - 1))]
         axis = f.axes[int(rng.integers(len(f.axes)))]
         t0 = uni(f.start_fraction) * cfg.episode_duration_s
-        dur = logu(f.duration_s)
+        dur = logu(f.gyro_duration_s if kind == "gyro_bias_step" else f.duration_s)
         sign = float(rng.choice([-1.0, 1.0]))
         size = {
             "mag_bias_step": sign * logu(f.bias_step_nT),

@@ -46,6 +46,9 @@ OBS_SPEC = [
     ("mu", -2.0, 2.0, "window length in force, on the action scale"),
     ("elapsed_time", 0.0, 2.0, "log10(1 + t / 100 s) / 3: horizon-independent (0.77 at 20000 s, 0.87 at 40000 s)"),
     ("field_magnitude", 0.0, 10.0, "mean measured |B| over the interval / 50000 nT"),
+    ("nis_mean_prev", -5.0, 8.0, "entry 0 of the previous interval"),
+    ("nis_mean_slow", -5.0, 8.0, "entry 0 low-passed over the intervals so far, 1000 s time constant"),
+    ("anomaly_time", 0.0, 2.0, "log10(1 + t_a / 100 s) / 2; t_a [s]: how long the interval mean NIS has stayed above 9 (3 x healthy)"),
 ]
 OBS_LOW = np.array([o[1] for o in OBS_SPEC], dtype=np.float32)
 OBS_HIGH = np.array([o[2] for o in OBS_SPEC], dtype=np.float32)
@@ -111,6 +114,7 @@ class EnvCore:
         self._reward = np.zeros(self.n)
         self._info = np.zeros((self.n, N_INFO))
         self._zero_stats = np.zeros((n_f, K.N_STATS))
+        self._memory = np.zeros((self.n, 3))  # per slot: previous nis_mean, its slow average, anomaly time [s]
 
     # ------------------------------------------------------------------ reset
     def reset_slot(self, i: int, rng: np.random.Generator, seed: int | None, options: dict | None) -> None:
@@ -150,6 +154,7 @@ class EnvCore:
         for k, v in self.fixed.items():
             self.params[k][i] = v
         self.env_step[i] = 0
+        self._memory[i] = 0.0
         self.records[i] = []
         self.history[i] = []
 
@@ -208,6 +213,7 @@ class EnvCore:
             self.params["gamma"], self.params["chi2_threshold"], self.params["mu"], self._act, self.log_p0, self.log_q0,
             float(self.n_samples), self.interval, cfg.scenario.dt_s,
             rw.clip, rw.nees_weight, rw.mag_bias_weight, rw.divergence_penalty,
+            self._memory, self.cfg.decision_interval_s,
             self._obs_low, self._obs_high, self._obs, self._reward, self._info,
         )
         return self._obs.astype(np.float32), self._reward.copy()

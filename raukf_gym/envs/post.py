@@ -12,7 +12,9 @@ from numba import njit
 from raukf_gym.filter import kernel as K
 from raukf_gym.quaternion import error_rotation_vector
 
-N_OBS = 20
+N_OBS = 23
+NIS_SLOW_TAU_S = 1000.0  # time constant of the slow NIS average [s]
+NIS_ANOMALY_LOG = float(np.log10(3.0))  # entry 0 above this (mean NIS > 3 x its healthy 3) counts as anomaly
 #: info columns: name -> (first column, width, kind) ; kind 'f' float, 'b' bool
 INFO_LAYOUT: dict[str, tuple[int, int, str]] = {}
 _c = 0
@@ -86,6 +88,7 @@ def post_step(
     gamma, thr, mu, act, log_p0, log_q0,
     n_samples, interval, dt,
     clip, nees_w, mb_w, div_pen,
+    memory, interval_s,
     obs_low, obs_high, obs, reward, info,
 ):
     """Fill ``obs (n, N_OBS)``, ``reward (n,)`` and ``info (n, N_INFO)``.
@@ -93,7 +96,11 @@ def post_step(
     ``st (n_filters, N_STATS)``: the interval statistics, learners first, references at
     ``n + i`` when ``use_ref``; ``have_stats=False`` (at reset) gives the healthy defaults.
     ``act (3, 4)``: (lo, hi, log, center) of gamma, chi2_threshold, mu.
+    ``memory (n, 3)``: per slot the last interval's entry 0, its slow average and the anomaly
+    time [s]; updated here when ``have_stats`` (entry 20 is the value before this interval,
+    entries 21-22 include it).
     """
+    a_slow = 1.0 - np.exp(-interval_s / NIS_SLOW_TAU_S)
     rv = np.empty(3)
     qt = np.empty(4)
     for b in range(n):
@@ -130,6 +137,14 @@ def post_step(
         o[16] = _to_action(thr[b], act[1, 0], act[1, 1], act[1, 2] > 0.5, act[1, 3])
         o[17] = _to_action(mu[b], act[2, 0], act[2, 1], act[2, 2] > 0.5, act[2, 3])
         o[18] = np.log10(1.0 + k * dt / 100.0) / 3.0
+        o[20] = memory[b, 0]
+        if have_stats:
+            x = o[0]
+            memory[b, 0] = x
+            memory[b, 1] += a_slow * (x - memory[b, 1])
+            memory[b, 2] = memory[b, 2] + interval_s if x > NIS_ANOMALY_LOG else 0.0
+        o[21] = memory[b, 1]
+        o[22] = np.log10(1.0 + memory[b, 2] / 100.0) / 2.0
         for j in range(N_OBS):
             v = o[j]
             if not np.isfinite(v):

@@ -55,8 +55,10 @@ class RAUKFEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(low, high, (20,), float32)``, only what a flight computer has (no truth); every entry
-    is clipped to its bounds:
+    ``Box(low, high, (23,), float32)``, only what a flight computer has (no truth); every entry
+    is clipped to its bounds. Entries 20-22 carry memory across intervals (the MLP policies of
+    stable-baselines3 have none), so that a persistent anomaly (a gyro fault) can be told from a
+    short one:
 
     OBS_TABLE
 
