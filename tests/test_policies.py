@@ -17,9 +17,9 @@ SHORT = dict(episode_duration_s=300.0, decision_interval_s=50.0)
 @pytest.mark.parametrize("name", ["paper", "ukf", "q_only", "r_only", "oracle", "random"])
 def test_predict_signature_single_and_batch(name):
     p = make_policy(name)
-    a, state = p.predict(np.zeros(23, np.float32), state=None, episode_start=None, deterministic=True)
+    a, state = p.predict(np.zeros(26, np.float32), state=None, episode_start=None, deterministic=True)
     assert a.shape == (2,) and state is None and a.dtype == np.float32
-    a, _ = p.predict(np.zeros((5, 23), np.float32))
+    a, _ = p.predict(np.zeros((5, 26), np.float32))
     assert a.shape == (5, 2) and np.all(np.abs(a) <= 1)
 
 

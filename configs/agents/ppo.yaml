@@ -7,9 +7,9 @@ total_timesteps: 6000000      # env steps of 100 s (decision intervals); max_min
 max_minutes: 45.0
 seed: 0
 algo_kwargs:
-  learning_rate: 0.0003
-  n_steps: 64                 # x 64 envs = 4096 samples per update
-  batch_size: 1024
+  learning_rate: 0.0001
+  n_steps: 128                # x 64 envs = 8192 samples per update
+  batch_size: 2048
   n_epochs: 10
   gamma: 0.99                 # ~100 decisions = 10000 s of filter time
   gae_lambda: 0.95

@@ -50,7 +50,7 @@ randomize:
   faults:
     probability: 0.6
     kinds: [mag_bias_step, mag_drift, mag_noise, mag_spikes, mag_stuck, gyro_bias_step]
-    kind_weights: {gyro_bias_step: 2.0}   # twice as likely as each other kind: they need the opposite response
+    kind_weights: {gyro_bias_step: 5.0}   # as likely as all magnetometer faults together: they need the opposite response
     axes: [x, y, z]
     start_fraction: [0.3, 0.8]
     duration_s: [50.0, 500.0]

@@ -95,9 +95,10 @@ class FaultDistribution:
 
     probability: float = param(0.6, lo=0.0, hi=1.0, doc="chance that an episode has a fault")
     kinds: tuple[str, ...] = param(("mag_bias_step", "mag_drift", "mag_noise", "mag_spikes", "mag_stuck", "gyro_bias_step"), choices=FAULT_KINDS)
-    # gyro-bias steps twice as likely: a low threshold, best on healthy data, is the worst
-    # response to them (it stops the filter from trusting the magnetometer while the gyro is off)
-    kind_weights: dict[str, float] = param(default_factory=lambda: {"gyro_bias_step": 2.0}, doc="relative chance of a kind (unlisted kinds: 1)")
+    # gyro-bias steps as likely as all magnetometer faults together: the low threshold and small
+    # gamma that are best on healthy data are the worst response to them (the filter stops
+    # trusting the magnetometer, or adapts Q too slowly, while the gyro is off)
+    kind_weights: dict[str, float] = param(default_factory=lambda: {"gyro_bias_step": 5.0}, doc="relative chance of a kind (unlisted kinds: 1)")
     axes: tuple[str, ...] = param(("x", "y", "z"), choices=AXES)
     start_fraction: tuple[float, ...] = param((0.3, 0.8), lo=0.0, hi=1.0, length=2, doc="fault start as a fraction of the episode")
     duration_s: tuple[float, ...] = param((50.0, 500.0), lo=1.0, length=2, doc="[s] log-uniform (magnetometer faults)")

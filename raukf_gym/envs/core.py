@@ -41,14 +41,17 @@ OBS_SPEC = [
     ("log_q_attitude", -5.0, 5.0, "(mean log10 diag Q, attitude block - log10 of the initial Q) / 10"),
     ("log_q_gyro_bias", -5.0, 5.0, "same, gyro-bias block"),
     ("log_q_mag_bias", -5.0, 5.0, "same, magnetometer-bias block"),
-    ("gamma", -2.0, 2.0, "gamma in force, on the action scale (-1 .. 1 over its range)"),
+    ("gamma", -2.0, 2.0, "gamma in force, on the action scale (0 = paper value, -1 / +1 = range ends)"),
     ("chi2_threshold", -2.0, 2.0, "fault threshold in force, on the action scale"),
     ("mu", -2.0, 2.0, "window length in force, on the action scale"),
     ("elapsed_time", 0.0, 2.0, "log10(1 + t / 100 s) / 3: horizon-independent (0.77 at 20000 s, 0.87 at 40000 s)"),
-    ("field_magnitude", 0.0, 10.0, "mean measured |B| over the interval / 50000 nT"),
+    ("field_magnitude", 0.0, 10.0, "mean measured field magnitude over the interval / 50000 nT"),
     ("nis_mean_prev", -5.0, 8.0, "entry 0 of the previous interval"),
     ("nis_mean_slow", -5.0, 8.0, "entry 0 low-passed over the intervals so far, 1000 s time constant"),
     ("anomaly_time", 0.0, 2.0, "log10(1 + t_a / 100 s) / 2; t_a [s]: how long the interval mean NIS has stayed above 9 (3 x healthy)"),
+    ("gyro_bias_move", 0.0, 3.0, "log10(1 + norm of the gyro-bias estimate's change over the interval / its 1-sigma)"),
+    ("gyro_bias_move_slow", 0.0, 3.0, "entry 23 low-passed, 1000 s time constant"),
+    ("mag_bias_move", 0.0, 3.0, "same for the magnetometer-bias estimate"),
 ]
 OBS_LOW = np.array([o[1] for o in OBS_SPEC], dtype=np.float32)
 OBS_HIGH = np.array([o[2] for o in OBS_SPEC], dtype=np.float32)
@@ -103,7 +106,8 @@ class EnvCore:
         self.env_step = np.zeros(self.n, dtype=np.int64)
         self.scenarios: list[ScenarioConfig | None] = [None] * self.n
         self.records: list[list[np.ndarray]] = [[] for _ in range(self.n)]
-        self.history: list[list[tuple]] = [[] for _ in range(self.n)]
+        # render history per slot and env step: t_s, RMS error, reference RMS error, gamma, threshold
+        self._history = np.full((self.n, self.max_steps, 5), np.nan)
         a = cfg.action
         self._act = np.array(
             [[p.lo, p.hi, float(p.log), self.centers[k]] for k, p in (("gamma", a.gamma), ("chi2_threshold", a.chi2_threshold), ("mu", a.mu))]
@@ -114,7 +118,11 @@ class EnvCore:
         self._reward = np.zeros(self.n)
         self._info = np.zeros((self.n, N_INFO))
         self._zero_stats = np.zeros((n_f, K.N_STATS))
-        self._memory = np.zeros((self.n, 3))  # per slot: previous nis_mean, its slow average, anomaly time [s]
+        self._rows = np.arange(self.n)
+        self._hist_cols = np.array([I_T, I_RMSE, I_REF_RMSE, I_G, I_THR])
+        # per slot: previous nis_mean, its slow average, anomaly time [s], slow gyro-bias move,
+        # and the bias estimates at the start of the interval (gyro 3, magnetometer 3)
+        self._memory = np.zeros((self.n, 10))
 
     # ------------------------------------------------------------------ reset
     def reset_slot(self, i: int, rng: np.random.Generator, seed: int | None, options: dict | None) -> None:
@@ -156,7 +164,7 @@ class EnvCore:
         self.env_step[i] = 0
         self._memory[i] = 0.0
         self.records[i] = []
-        self.history[i] = []
+        self._history[i] = np.nan
 
     # ------------------------------------------------------------------ actions
     @property
@@ -191,9 +199,8 @@ class EnvCore:
         obs, reward = self._post(out.stats, True)
         terminated = self.bf.diverged[: self.n].copy()
         truncated = ~terminated & ((self.env_step >= self.max_steps) | (self.bf.step[: self.n] >= self.n_samples))
-        f = self._info
-        for i in range(self.n):
-            self.history[i].append((f[i, I_T], f[i, I_RMSE], f[i, I_REF_RMSE], f[i, I_G], f[i, I_THR]))
+        k = np.minimum(self.env_step, self.max_steps) - 1
+        self._history[self._rows, k] = self._info[:, self._hist_cols]
         return obs, reward, terminated, truncated
 
     def reset_observation(self) -> np.ndarray:
@@ -231,6 +238,11 @@ class EnvCore:
             else:
                 out[name] = f[i, c : c + w].copy()
         return out
+
+    def history(self, i: int = 0) -> np.ndarray:
+        """Slot ``i``'s episode so far, one row per env step: t_s, RMS error, reference RMS error,
+        gamma, threshold (what ``render`` draws)."""
+        return self._history[i, : min(int(self.env_step[i]), self.max_steps)]
 
     # ------------------------------------------------------------------ evaluation helpers
     def episode_records(self, i: int = 0) -> np.ndarray:

@@ -12,7 +12,7 @@ from numba import njit
 from raukf_gym.filter import kernel as K
 from raukf_gym.quaternion import error_rotation_vector
 
-N_OBS = 23
+N_OBS = 26
 NIS_SLOW_TAU_S = 1000.0  # time constant of the slow NIS average [s]
 NIS_ANOMALY_LOG = float(np.log10(3.0))  # entry 0 above this (mean NIS > 3 x its healthy 3) counts as anomaly
 #: info columns: name -> (first column, width, kind) ; kind 'f' float, 'b' bool
@@ -96,9 +96,10 @@ def post_step(
     ``st (n_filters, N_STATS)``: the interval statistics, learners first, references at
     ``n + i`` when ``use_ref``; ``have_stats=False`` (at reset) gives the healthy defaults.
     ``act (3, 4)``: (lo, hi, log, center) of gamma, chi2_threshold, mu.
-    ``memory (n, 3)``: per slot the last interval's entry 0, its slow average and the anomaly
-    time [s]; updated here when ``have_stats`` (entry 20 is the value before this interval,
-    entries 21-22 include it).
+    ``memory (n, 10)``: per slot the last interval's entry 0, its slow average, the anomaly time
+    [s], the slow gyro-bias move, and the gyro and magnetometer bias estimates at the start of the
+    interval; updated here when ``have_stats`` (entry 20 is the value before this interval, the
+    other memory entries include it).
     """
     a_slow = 1.0 - np.exp(-interval_s / NIS_SLOW_TAU_S)
     rv = np.empty(3)
@@ -145,6 +146,28 @@ def post_step(
             memory[b, 2] = memory[b, 2] + interval_s if x > NIS_ANOMALY_LOG else 0.0
         o[21] = memory[b, 1]
         o[22] = np.log10(1.0 + memory[b, 2] / 100.0) / 2.0
+        # how far the bias estimates moved over the interval, in units of their own 1-sigma:
+        # a gyro-bias step barely raises the NIS (the error grows about the field direction) but
+        # moves the gyro-bias estimate
+        if have_stats:
+            dg = 0.0
+            db = 0.0
+            sg = 0.0
+            sb = 0.0
+            for i in range(3):
+                dg += (beta[b, i] - memory[b, 4 + i]) ** 2
+                db += (bm[b, i] - memory[b, 7 + i]) ** 2
+                sg += abs(P[b, 3 + i, 3 + i])
+                sb += abs(P[b, 6 + i, 6 + i])
+            zg = np.log10(1.0 + np.sqrt(dg / max(sg / 3.0, 1e-300)))
+            zb = np.log10(1.0 + np.sqrt(db / max(sb / 3.0, 1e-300)))
+            memory[b, 3] += a_slow * (zg - memory[b, 3])
+            o[23] = zg
+            o[25] = zb
+        o[24] = memory[b, 3]
+        for i in range(3):
+            memory[b, 4 + i] = beta[b, i]
+            memory[b, 7 + i] = bm[b, i]
         for j in range(N_OBS):
             v = o[j]
             if not np.isfinite(v):

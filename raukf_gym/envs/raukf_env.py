@@ -55,10 +55,11 @@ class RAUKFEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(low, high, (23,), float32)``, only what a flight computer has (no truth); every entry
-    is clipped to its bounds. Entries 20-22 carry memory across intervals (the MLP policies of
-    stable-baselines3 have none), so that a persistent anomaly (a gyro fault) can be told from a
-    short one:
+    ``Box(low, high, (26,), float32)``, only what a flight computer has (no truth); every entry
+    is clipped to its bounds. Entries 20-24 carry memory across intervals (the MLP policies of
+    stable-baselines3 have none). A gyro-bias step barely raises the NIS (the attitude error grows
+    about the field direction, which one vector cannot see) but moves the gyro-bias estimate:
+    entries 23-25 show that movement, in units of the estimate's own 1-sigma:
 
     OBS_TABLE
 
@@ -160,7 +161,7 @@ class RAUKFEnv(gym.Env):
             return None
         from raukf_gym.envs.render import error_history_frame
 
-        return error_history_frame(self.core.history[0], self.cfg)
+        return error_history_frame(self.core.history(0), self.cfg)
 
 
 class RAUKFPaperEnv(RAUKFEnv):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def error_history_frame(history: list[tuple], cfg, width_in: float = 6.4, height_in: float = 4.0, dpi: int = 80) -> np.ndarray:
+def error_history_frame(history: np.ndarray, cfg, width_in: float = 6.4, height_in: float = 4.0, dpi: int = 80) -> np.ndarray:
     """``(H, W, 3)`` uint8 frame: interval RMS error of the agent and the paper policy, and the
     parameters in force, against time. ``history`` rows: (t_s, rmse, ref_rmse, gamma, threshold)."""
     import matplotlib
@@ -17,8 +17,8 @@ def error_history_frame(history: list[tuple], cfg, width_in: float = 6.4, height
     fig = Figure(figsize=(width_in, height_in), dpi=dpi)
     canvas = FigureCanvasAgg(fig)
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    if history:
-        h = np.array(history, dtype=float)
+    if len(history):
+        h = np.asarray(history, dtype=float)
         ax1.semilogy(h[:, 0], np.maximum(h[:, 1], 1e-6), "r-", label="agent")
         ax1.semilogy(h[:, 0], np.maximum(h[:, 2], 1e-6), "k--", lw=0.8, label="paper policy")
         ax2.semilogy(h[:, 0], h[:, 3], "b-", label="gamma")

@@ -113,7 +113,7 @@ class RAUKFVectorEnv(VectorEnv):
             return None
         from raukf_gym.envs.render import error_history_frame
 
-        return tuple(error_history_frame(self.core.history[i], self.cfg) for i in range(self.num_envs))
+        return tuple(error_history_frame(self.core.history(i), self.cfg) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs: Any) -> None:
         pass

@@ -89,6 +89,7 @@ class BatchFilter:
         self._empty4 = np.zeros((0, 1, 4))
         self._empty3 = np.zeros((0, 1, 3))
         self._empty_bm = np.zeros((0, 3))
+        self._no_rec = np.zeros((n_filters, 0, K.N_REC))
 
     # ------------------------------------------------------------------ set-up
     def reset(
@@ -171,7 +172,7 @@ class BatchFilter:
         """
         n_steps = int(n_steps)
         stats = np.empty((self.n, K.N_STATS))
-        rec = np.empty((self.n, n_steps if record else 0, K.N_REC))
+        rec = np.empty((self.n, n_steps, K.N_REC)) if record else self._no_rec
         before = self.step.copy()
         if truth:
             qt, bt, bmt = traj.q_BI_true, traj.gyro_bias_true_rad_s, traj.mag_bias_true_nT

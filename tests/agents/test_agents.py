@@ -63,7 +63,7 @@ def test_loaded_model_predicts_deterministically(trained_run, tiny_env_config):
     from raukf_gym.evaluation import LearnedPolicy, run_episodes
 
     pol = LearnedPolicy(trained_run)
-    obs = np.random.default_rng(0).normal(size=(5, 23)).astype(np.float32)
+    obs = np.random.default_rng(0).normal(size=(5, 26)).astype(np.float32)
     a1, _ = pol.predict(obs)
     a2, _ = pol.predict(obs)
     np.testing.assert_array_equal(a1, a2)

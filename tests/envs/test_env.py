@@ -44,7 +44,7 @@ def test_make_without_prior_import():
         "print(env.spec.max_episode_steps, obs.shape)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.split() == ["200", "(23,)"]
+    assert out.split() == ["200", "(26,)"]
 
 
 def _rollout(env, seed, n_steps, action_fn):
@@ -230,7 +230,7 @@ def test_sb3_adapter_conventions():
     venv = SB3VecEnvAdapter(RAUKFVectorEnv(num_envs=2, **SHORT))
     venv.seed(11)
     obs = venv.reset()
-    assert obs.shape == (2, 23)
+    assert obs.shape == (2, 26)
     single = RAUKFEnv(**SHORT)
     np.testing.assert_array_equal(obs[1], single.reset(seed=12)[0])
     for k in range(12):
