@@ -96,18 +96,37 @@ class NormalizedModel:
         return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
-def heldout_rmse(env_cfg, policy, seeds) -> np.ndarray:
-    """Attitude RMSE over [T/4, T) of each held-out episode (the evaluation's default window)."""
+def heldout_rmse(env_cfg, policy, seeds) -> tuple[np.ndarray, list[str]]:
+    """Attitude RMSE over [T/4, T) of each held-out episode (the evaluation's default window),
+    and each episode's fault kind ("none" without a fault)."""
     from raukf_gym.evaluation import run_episodes
     from raukf_gym.filter import kernel as K
 
     cfg = dataclasses.replace(env_cfg, record=True, reward=dataclasses.replace(env_cfg.reward, kind="log_error"))
-    _, recs = run_episodes(cfg, policy, seeds)
+    core, recs = run_episodes(cfg, policy, seeds)
     out = []
     for rec in recs:
         e = rec[rec.shape[0] // 4 :, K.REC_ERR]
         out.append(np.sqrt(np.nanmean(e**2)) if e.size else np.nan)
-    return np.array(out)
+    kinds = [sc.faults[0].kind if sc.faults else "none" for sc in core.scenarios]
+    return np.array(out), kinds
+
+
+def selection_score(rmse: np.ndarray, paper_rmse: np.ndarray, kinds: list[str], min_group: int = 8) -> tuple[float, float, str]:
+    """Model-selection score on held-out episodes: the larger of the overall mean-RMSE ratio to
+    the paper policy and the worst such ratio within a fault kind with >= ``min_group`` episodes.
+    A policy that wins on average but loses on one common kind of episode does not get picked.
+    Returns (score, overall ratio, the group that set the score)."""
+    overall = float(np.nanmean(rmse) / np.nanmean(paper_rmse))
+    score, arg = overall, "all"
+    k = np.array(kinds)
+    for g in sorted(set(kinds)):
+        m = k == g
+        if m.sum() >= min_group:
+            r = float(np.nanmean(rmse[m]) / np.nanmean(paper_rmse[m]))
+            if r > score:
+                score, arg = r, g
+    return score, overall, arg
 
 
 def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: float):
@@ -116,7 +135,7 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
     from raukf_gym.policies import PaperPolicy
 
     seeds = [args.eval_base_seed + i for i in range(args.eval_seeds)]
-    paper_rmse = heldout_rmse(env_cfg, PaperPolicy(env_cfg), seeds)
+    paper_rmse, kinds = heldout_rmse(env_cfg, PaperPolicy(env_cfg), seeds)
     metrics_path = os.path.join(run_dir, "metrics.csv")
 
     class TrainCallback(BaseCallback):
@@ -131,19 +150,26 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
             n = self.model.num_timesteps
             self.next_eval = (n // args.eval_every_steps + 1) * args.eval_every_steps if n else 0
             self.next_ckpt = (n // args.checkpoint_every_steps + 1) * args.checkpoint_every_steps
+            best_path = os.path.join(run_dir, "best.json")
+            if n and os.path.exists(best_path):  # a resumed run keeps the best model it already has
+                with open(best_path) as fh:
+                    self.best_score = float(json.load(fh).get("selection_score", np.inf))
 
         def evaluate(self) -> None:
             if self.model.num_timesteps == getattr(self, "last_eval", None):
                 return  # already evaluated at this step count (e.g. the time budget ended on it)
             self.last_eval = self.model.num_timesteps
-            rmse = heldout_rmse(env_cfg, NormalizedModel(self.model, vecnorm_getter()), seeds)
-            ratio = float(np.nanmean(rmse) / np.nanmean(paper_rmse))
+            t_eval = time.time()
+            rmse, _ = heldout_rmse(env_cfg, NormalizedModel(self.model, vecnorm_getter()), seeds)
+            score, ratio, worst_group = selection_score(rmse, paper_rmse, kinds)
             row = {
                 "timesteps": self.model.num_timesteps,
                 "wall_s": round(time.time() - t_start, 1),
                 "heldout_rmse_deg": float(np.nanmean(rmse)),
                 "paper_rmse_deg": float(np.nanmean(paper_rmse)),
                 "rmse_ratio_to_paper": ratio,
+                "selection_score": score,
+                "score_group": worst_group,
                 "ep_rew_mean": float(np.mean([e["r"] for e in self.model.ep_info_buffer])) if self.model.ep_info_buffer else float("nan"),
             }
             new = not os.path.exists(metrics_path)
@@ -152,11 +178,12 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
                 if new:
                     w.writeheader()
                 w.writerow(row)
+            self.eval_s = time.time() - t_eval
             self.logger.record("eval/heldout_rmse_deg", row["heldout_rmse_deg"])
             self.logger.record("eval/rmse_ratio_to_paper", ratio)
-            if ratio < getattr(self, "best_ratio", np.inf):
+            if score < getattr(self, "best_score", np.inf):
                 # model selection on the held-out episodes of the training distribution (never the test suite)
-                self.best_ratio = ratio
+                self.best_score = score
                 self.model.save(os.path.join(run_dir, "best_model.zip"))
                 vn = vecnorm_getter()
                 if vn is not None:
@@ -181,7 +208,8 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
             if n >= self.next_ckpt:
                 self.save_checkpoint()
                 self.next_ckpt += args.checkpoint_every_steps
-            return (time.time() - t_start) / 60.0 < args.max_minutes
+            # stop early enough for the final evaluation and save to fit in the budget
+            return (time.time() - t_start + 1.5 * getattr(self, "eval_s", 0.0)) / 60.0 < args.max_minutes
 
     return TrainCallback()
 
@@ -214,6 +242,9 @@ def learning_curve(run_dir: str) -> None:
     x = np.array([float(r["timesteps"]) for r in rows])
     fig, ax = plt.subplots(figsize=(7, 3.6))
     ax.plot(x, [float(r["rmse_ratio_to_paper"]) for r in rows], "r.-", label="learned / paper (held-out RMSE)")
+    if "selection_score" in rows[0]:
+        ax.plot(x, [float(r["selection_score"]) for r in rows], "b.--", lw=0.8, label="selection score (worst of all and common fault kinds)")
+    ax.set_yscale("log")
     ax.axhline(1.0, color="k", lw=0.8, ls="--", label="paper policy")
     ax.set_xlabel("env steps")
     ax.set_ylabel("RMSE ratio to the paper policy")

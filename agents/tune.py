@@ -74,12 +74,25 @@ class EpisodeSet:
         bf.reset(slice(None), self.traj.q_BI_est0, "raukf")
         if self.cfg.filter_knows_mag_sigma:
             bf.R[:] = np.array([np.eye(3) * s.magnetometer.sigma_nT**2 for s in self.scenarios])
-        bf.set_params(gamma=gamma, chi2_threshold=chi2_threshold)
+        cfg = self.cfg
         N = self.traj.n_steps
-        bf.run(self.traj, N // 4)  # start-up, not scored
-        out = bf.run(self.traj, N - N // 4)
-        st = out.stats
-        rmse = np.sqrt(st[:, K.ST_ERR_SQ_SUM] / np.maximum(st[:, K.ST_STEPS], 1))
+        # as the env: the paper settings until the first decision at or after startup_hold_s
+        interval = cfg.interval_steps
+        n_hold = min(int(np.ceil(cfg.startup_hold_s / cfg.decision_interval_s - 1e-9)) * interval, N)
+        err_sq = np.zeros(n)
+        steps = np.zeros(n)
+        t = 0
+        for t_end in sorted({n_hold, N // 4, N}):  # segments: held or not, scored (after N/4) or not
+            if t_end <= t:
+                continue
+            if t >= n_hold:
+                bf.set_params(gamma=gamma, chi2_threshold=chi2_threshold)
+            st = bf.run(self.traj, t_end - t).stats
+            if t >= N // 4:
+                err_sq += st[:, K.ST_ERR_SQ_SUM]
+                steps += st[:, K.ST_STEPS]
+            t = t_end
+        rmse = np.sqrt(err_sq / np.maximum(steps, 1))
         return np.where(bf.diverged, np.nan, rmse)
 
 
@@ -124,7 +137,11 @@ def tune(args: Args, command: str = "") -> dict:
         "env_config": args.env_config,
     }
     write_json_atomic(os.path.join(out, "best_constant.json"), result)
-    trials = [{"number": t.number, "gamma": t.params["gamma"], "chi2_threshold": t.params["chi2_threshold"], "mean_rmse_deg": t.value} for t in study.trials if t.value is not None]
+    trials = [
+        {"number": t.number, "gamma": t.params["gamma"], "chi2_threshold": t.params["chi2_threshold"], "mean_rmse_deg": t.value}
+        for t in study.trials
+        if t.value is not None
+    ]
     write_csv_atomic(os.path.join(out, "trials.csv"), trials)
 
     import matplotlib
@@ -145,7 +162,10 @@ def tune(args: Args, command: str = "") -> dict:
     fig.tight_layout()
     save_figure_atomic(fig, os.path.join(out, "tuning.png"), dpi=100)
     plt.close(fig)
-    print(f"best: gamma {result['gamma']:.4g}, threshold {result['chi2_threshold']:.4g}: mean RMSE {best.value:.4f} deg ({result['ratio_to_paper']:.3f} x paper) in {result['wall_s']:.0f} s")
+    print(
+        f"best: gamma {result['gamma']:.4g}, threshold {result['chi2_threshold']:.4g}: "
+        f"mean RMSE {best.value:.4f} deg ({result['ratio_to_paper']:.3f} x paper) in {result['wall_s']:.0f} s"
+    )
     return result
 
 

@@ -51,24 +51,21 @@ def bench_single(seconds: float) -> dict:
     env = gym.make("raukf_gym/RAUKF-v0")
     env.reset(seed=0)
     rng = np.random.default_rng(0)
-    core = env.unwrapped.core
     k = env.unwrapped.cfg.interval_steps
-    # the filter work alone: the same compiled call on the same filters
-    for _ in range(3):
-        core.bf.run(core.traj, k)
-    env.reset(seed=0)
-    t_filter = 0.0
-    reps = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < 1.0:
+    # the filter work: every compiled kernel call (agent + reference) the env makes, timed inside the env loop
+    from raukf_gym.filter import kernel
+
+    run = kernel.run_batch
+    t_filter = [0.0]
+
+    def timed_run(*args, **kwargs):
         ts = time.perf_counter()
-        core.bf.run(core.traj, k)
-        t_filter += time.perf_counter() - ts
-        reps += 1
-        if core.bf.step[0] >= core.n_samples:
-            env.reset()
-    filter_us = t_filter / reps * 1e6
+        out = run(*args, **kwargs)
+        t_filter[0] += time.perf_counter() - ts
+        return out
+
     env.reset(seed=1)
+    kernel.run_batch = timed_run
     steps = resets = 0
     t_reset = 0.0
     t0 = time.perf_counter()
@@ -81,7 +78,9 @@ def bench_single(seconds: float) -> dict:
             t_reset += time.perf_counter() - ts
             resets += 1
     el = time.perf_counter() - t0
+    kernel.run_batch = run
     step_us = (el - t_reset) / steps * 1e6
+    filter_us = t_filter[0] / steps * 1e6
     return {
         "env_steps_s": steps / el,
         "filter_steps_s": steps * k / el,

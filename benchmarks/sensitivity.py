@@ -47,7 +47,7 @@ def main() -> None:
         res = run_benchmark(cfg, progress=False)
         passed = sum(bool(c["passed"]) for c in res.claims)
         failed = [c["id"] for c in res.claims if c["passed"] is False]
-        m = lambda s, v, k: _mean(res, s, v, k)  # noqa: E731
+        m = lambda s, v, k, res=res: _mean(res, s, v, k)  # noqa: E731
         rows.append(
             f"| {label} | {m('nominal', 'ukf', 'ss_rmse_deg'):.4f} | {m('nominal', 'raukf', 'ss_rmse_deg'):.4f} "
             f"| {m('nominal', 'oracle', 'ss_rmse_deg'):.4f} | {m('fault', 'ukf', 'fault_window_max_deg'):.3f} "

@@ -8,8 +8,9 @@ returns a frozen :class:`ExperimentConfig`. Nothing runs before the whole file i
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 

@@ -18,9 +18,10 @@ import json
 import math
 import os
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -411,7 +412,7 @@ def targets(rows: list[dict], summary: dict, learned: str = "learned") -> list[d
     if "best_constant" in pols:
         o = overall(rows, learned, "best_constant")
         out.append({
-            "target": "learned at least as good as the best constant (paired mean RMSE difference <= 0)",
+            "target": "at least as good as the best constant (paired mean RMSE difference <= 0)",
             "passed": bool(o["diff"] <= 0),
             "measured": f"mean difference {o['diff']:+.5f} deg (95% CI ±{o['diff_ci']:.5f}), ratio {o['ratio']:.3f}, Wilcoxon p = {o['p']:.2g}",
         })
@@ -442,11 +443,16 @@ def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, comman
         "",
     ]
     if target_rows:
-        lines += ["## Targets", "", "| target | result | measured |", "|---|---|---|"]
+        lines += ["## Targets", "", "| learned policy | target | result | measured |", "|---|---|---|---|"]
         for t in target_rows:
-            lines.append(f"| {t['target']} | {'PASS' if t['passed'] else 'FAIL'} | {t['measured']} |")
+            lines.append(f"| {t['policy']} | {t['target']} | {'PASS' if t['passed'] else 'FAIL'} | {t['measured']} |")
         lines.append("")
-    lines += ["## Over the whole suite (paired over every scenario and seed)", "", "| policy | mean attitude RMSE [deg] | ratio to paper | Wilcoxon p |", "|---|---|---|---|"]
+    lines += [
+        "## Over the whole suite (paired over every scenario and seed)",
+        "",
+        "| policy | mean attitude RMSE [deg] | ratio to paper | Wilcoxon p |",
+        "|---|---|---|---|",
+    ]
     for p in pols:
         vals = [r["attitude_rmse_deg"] for r in rows if r["policy"] == p]
         m, _ = mean_ci(np.array(vals))
@@ -455,7 +461,11 @@ def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, comman
         else:
             o = overall(rows, p, "paper")
             lines.append(f"| {p} | {_fmt(m)} | {_fmt(o['ratio'], 3)} | {_fmt(o['p'], 2)} |")
-    for metric, label in (("attitude_rmse_deg", "Attitude RMSE [deg] over each scenario's RMSE window"), ("fault_window_max_deg", "Fault-window maximum error [deg]"), ("whole_rmse_deg", "Whole-episode RMSE [deg] (start-up transient included)")):
+    for metric, label in (
+        ("attitude_rmse_deg", "Attitude RMSE [deg] over each scenario's RMSE window"),
+        ("fault_window_max_deg", "Fault-window maximum error [deg]"),
+        ("whole_rmse_deg", "Whole-episode RMSE [deg] (start-up transient included)"),
+    ):
         lines += ["", f"## {label}", "", "| scenario | " + " | ".join(pols) + " |", "|---|" + "---|" * len(pols)]
         for sc, e in summary.items():
             if metric == "fault_window_max_deg" and all(not np.isfinite(e[p][metric]["mean"]) for p in pols):
@@ -495,7 +505,8 @@ def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, comman
     lines += ["", "## Scenarios", ""]
     for s in suite.scenarios:
         desc = "fixed paper scenario" if s.randomize is None else "drawn per seed from a distribution"
-        f = ", ".join(f"{x.kind} {x.axis} {x.size:g} at {x.t_start_s:.0f}-{x.t_start_s + x.duration_s:.0f} s" for x in s.faults) or ("drawn" if s.randomize is not None and s.randomize.faults.probability > 0 else "none")
+        drawn = "drawn" if s.randomize is not None and s.randomize.faults.probability > 0 else "none"
+        f = ", ".join(f"{x.kind} {x.axis} {x.size:g} at {x.t_start_s:.0f}-{x.t_start_s + x.duration_s:.0f} s" for x in s.faults) or drawn
         lines.append(f"- `{s.name}`: {s.duration_s:.0f} s, {desc}; faults: {f}; RMSE window {s.window()[0]:.0f}-{s.window()[1]:.0f} s.")
     return "\n".join(lines) + "\n"
 
@@ -503,7 +514,8 @@ def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, comman
 def write_outputs(rows: list[dict], suite: SuiteConfig, out_dir: str, command: str, elapsed_s: float) -> list[str]:
     os.makedirs(out_dir, exist_ok=True)
     summary = summarize(rows)
-    target_rows = targets(rows, summary)
+    learned = [p for p in dict.fromkeys(r["policy"] for r in rows) if p == "learned" or p.startswith("learned:")]
+    target_rows = [{"policy": label, **t} for label in learned for t in targets(rows, summary, label)]
     paths = []
     cols = ["scenario", "policy", "seed", "fault_kind", *METRICS, "diverged"]
     p = os.path.join(out_dir, "runs.csv")

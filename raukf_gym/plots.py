@@ -60,11 +60,13 @@ def benchmark_figures(res, out_dir: str) -> list[str]:
     if "nominal" in res.scenarios:
         s = res.scenarios["nominal"]
         jobs.append(("fig2_pitch_nominal.png", s, "pitch_deg", f"Fig. 2: pitch error, nominal (seed {seed})", "pitch error [deg]", (5000, s.t_s[-1]), (-0.6, 0.6)))
-        jobs.append(("fig3_mag_bias_z_nominal.png", s, "mag_bias_err_z_nT", f"Fig. 3: z magnetometer-bias error, nominal (seed {seed})", "b_z error [nT]", (5000, s.t_s[-1]), (-100, 100)))
+        title = f"Fig. 3: z magnetometer-bias error, nominal (seed {seed})"
+        jobs.append(("fig3_mag_bias_z_nominal.png", s, "mag_bias_err_z_nT", title, "b_z error [nT]", (5000, s.t_s[-1]), (-100, 100)))
     if "fault" in res.scenarios:
         s = res.scenarios["fault"]
         jobs.append(("fig4_roll_fault.png", s, "roll_deg", f"Fig. 4: roll error, fault on x magnetometer (seed {seed})", "roll error [deg]", (30000, 31500), None))
-        jobs.append(("fig5_mag_bias_x_fault.png", s, "mag_bias_err_x_nT", f"Fig. 5: x magnetometer-bias error, fault (seed {seed})", "b_x error [nT]", (29000, 34000), None))
+        title = f"Fig. 5: x magnetometer-bias error, fault (seed {seed})"
+        jobs.append(("fig5_mag_bias_x_fault.png", s, "mag_bias_err_x_nT", title, "b_x error [nT]", (29000, 34000), None))
     for fname, s, col, title, ylabel, zt, zy in jobs:
         fig = _series_figure(s, col, title, ylabel, zoom_t=zt, zoom_y=zy)
         if zt and zy is None:

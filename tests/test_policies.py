@@ -11,7 +11,7 @@ from raukf_gym.envs.config import ActionParam, EnvConfig
 from raukf_gym.envs.post import map_actions
 from raukf_gym.policies import ConstantPolicy, make_policy
 
-SHORT = dict(episode_duration_s=300.0, decision_interval_s=50.0)
+SHORT = dict(episode_duration_s=300.0, decision_interval_s=50.0, startup_hold_s=0.0)
 
 
 @pytest.mark.parametrize("name", ["paper", "ukf", "q_only", "r_only", "oracle", "random"])

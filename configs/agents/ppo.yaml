@@ -23,7 +23,7 @@ normalize_obs: true
 normalize_reward: true
 clip_obs: 10.0
 eval_every_steps: 100000
-eval_seeds: 48                # held-out episodes: validation for the best-model pick
+eval_seeds: 64                # held-out episodes of the training distribution: validation for the best-model pick
 eval_base_seed: 900000
 checkpoint_every_steps: 100000
 out_dir: results/runs

@@ -63,10 +63,11 @@ randomize:
     gyro_bias_step_deg_h: [1.0, 20.0]
 episode_duration_s: 20000.0
 decision_interval_s: 100.0
+startup_hold_s: 4000.0
 filter_knows_mag_sigma: true
 action:
   gamma: {learn: true, lo: 0.0001, hi: 1.0, log: true, center: null}
   chi2_threshold: {learn: true, lo: 1.0, hi: 1000.0, log: true, center: null}
   mu: {learn: false, lo: 2.0, hi: 60.0, log: false, center: null}
-reward: {kind: relative_log, clip: 5.0, error_floor_deg: 0.001, divergence_penalty: -20.0, nees_weight: 0.0, mag_bias_weight: 0.0}
+reward: {kind: relative_log, clip: 5.0, harm_weight: 4.0, error_floor_deg: 0.001, divergence_penalty: -20.0, nees_weight: 0.0, mag_bias_weight: 0.0}
 record: false

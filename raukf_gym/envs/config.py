@@ -74,15 +74,22 @@ class ActionConfig:
         return [n for n in ("gamma", "chi2_threshold", "mu") if getattr(self, n).learn]
 
 
-REWARD_KINDS = ("relative_log", "log_error")
+REWARD_KINDS = ("relative_log", "relative_mse", "log_error")
 
 
 @dataclass(frozen=True)
 class RewardConfig:
     """Reward per decision interval (see the env docstring for the formulas)."""
 
-    kind: str = param("relative_log", choices=REWARD_KINDS, doc="relative_log: log10 error vs the paper policy; log_error: -log10 error")
+    kind: str = param(
+        "relative_log",
+        choices=REWARD_KINDS,
+        doc="relative_log: log10 error vs the paper policy; relative_mse: squared-error gain over it, per-episode scale; log_error: -log10 error",
+    )
     clip: float = param(5.0, lo=0.0, lo_open=True, hi=100.0, doc="|reward| bound of the error term")
+    # losing to the paper settings costs more than beating them earns: the log reward alone lets
+    # the large gains on healthy data pay for a worse response to a fault
+    harm_weight: float = param(4.0, lo=1.0, hi=100.0, doc="relative_log: factor on a negative term (agent worse than the paper policy)")
     error_floor_deg: float = param(1e-3, lo=1e-9, hi=1.0, doc="[deg] errors below this count as this (log terms)")
     divergence_penalty: float = param(-20.0, lo=-1e4, hi=0.0, doc="reward of a step on which the filter diverges")
     nees_weight: float = param(0.0, lo=0.0, hi=100.0, doc="weight of -|log10(NEES / 3)|")
@@ -165,6 +172,11 @@ class EnvConfig:
     randomize: ScenarioDistribution | None = param(default_factory=ScenarioDistribution, doc="null: the base scenario every episode")
     episode_duration_s: float = param(20000.0, lo=1.0, hi=1e6, doc="[s] simulated time per episode")
     decision_interval_s: float = param(100.0, lo=1.0, hi=1e5, doc="[s] filter time per env step")
+    # a learned tuner that lowers the threshold while the filter is still acquiring a large
+    # initial error can make it converge to a wrong attitude; it engages after the acquisition
+    startup_hold_s: float = param(
+        4000.0, lo=0.0, hi=1e6, doc="[s] decisions that start before this run the filter config's (paper) gamma, threshold and mu, whatever the action"
+    )
     filter_knows_mag_sigma: bool = param(True, doc="the filter's R uses the episode's true magnetometer noise")
     action: ActionConfig = param(default_factory=ActionConfig)
     reward: RewardConfig = param(default_factory=RewardConfig)

@@ -13,7 +13,7 @@ shells are thin and equal by construction.
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -66,7 +66,7 @@ class EnvCore:
         self.cfg = cfg
         self.n = int(n)
         self.scenario_fn = scenario_fn or (lambda rng, options: draw_scenario(cfg, rng))
-        self.use_reference = cfg.reward.kind == "relative_log"
+        self.use_reference = cfg.reward.kind in ("relative_log", "relative_mse")
         self.learned = cfg.action.learned()
         self.n_samples = cfg.n_samples
         self.interval = cfg.interval_steps
@@ -99,6 +99,10 @@ class EnvCore:
         self.centers = cfg.centers()
         self._params = np.array([np.full(self.n, v) for v in self.fixed.values()])  # (3, n): gamma, threshold, mu
         self.params = {k: self._params[j] for j, k in enumerate(self.fixed)}
+        self._paper_params = np.array(list(self.fixed.values()))  # in force during startup_hold_s
+        self._hold_steps = cfg.startup_hold_s / cfg.scenario.dt_s - 1e-9
+        self._bf_params = (self.bf.gamma, self.bf.chi2_threshold, self.bf.mu)  # learners are rows 0..n-1
+        self._mu_max = float(cfg.filter.mu_max)
         self._learned_rows = np.array([list(self.fixed).index(k) for k in self.learned], dtype=np.int64)
         P0, Q0 = f.initial_P(), f.initial_q.matrix()
         self.log_p0 = np.log10(np.diag(P0)).reshape(3, 3).mean(axis=1)
@@ -122,7 +126,7 @@ class EnvCore:
         self._hist_cols = np.array([I_T, I_RMSE, I_REF_RMSE, I_G, I_THR])
         # per slot: previous nis_mean, its slow average, anomaly time [s], slow gyro-bias move,
         # and the bias estimates at the start of the interval (gyro 3, magnetometer 3)
-        self._memory = np.zeros((self.n, 10))
+        self._memory = np.zeros((self.n, 12))
 
     # ------------------------------------------------------------------ reset
     def reset_slot(self, i: int, rng: np.random.Generator, seed: int | None, options: dict | None) -> None:
@@ -174,17 +178,12 @@ class EnvCore:
     def apply_action(self, actions: np.ndarray) -> None:
         """Map actions ``(n, k)`` in [-1, 1] to the learners' parameters (clipped; NaN/inf raise)."""
         a = np.asarray(actions, dtype=np.float64).reshape(self.n, self.action_dim)
-        bad = ~np.isfinite(a)
-        if bad.any():
-            env, j = (int(v) for v in np.argwhere(bad)[0])
+        # ranges were validated with the config: the kernel writes the settings without re-checking them
+        bad = map_actions(a, self._learned_rows, self._act, self._params, self.bf.step, self._hold_steps, self._paper_params, self._bf_params, self._mu_max)
+        if bad >= 0:
+            env, j = divmod(bad, self.action_dim)
             where = f"env {env}, " if self.n > 1 else ""
             raise ValueError(f"action[{where}{j}] ({self.learned[j]}) = {a[env, j]} is not finite")
-        map_actions(a, self._learned_rows, self._act, self._params)
-        # ranges were validated with the config; write the settings without re-checking them
-        n = self.n
-        self.bf.gamma[:n] = self._params[0]
-        self.bf.chi2_threshold[:n] = self._params[1]
-        self.bf.mu[:n] = np.clip(self._params[2], 1, self.cfg.filter.mu_max)
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray):
@@ -219,8 +218,8 @@ class EnvCore:
             tr.q_BI_true, tr.gyro_bias_true_rad_s, tr.mag_bias_true_nT, tr.fault_mask, tr.mag_nT,
             self.params["gamma"], self.params["chi2_threshold"], self.params["mu"], self._act, self.log_p0, self.log_q0,
             float(self.n_samples), self.interval, cfg.scenario.dt_s,
-            rw.clip, rw.nees_weight, rw.mag_bias_weight, rw.divergence_penalty,
-            self._memory, self.cfg.decision_interval_s,
+            rw.clip, rw.harm_weight, rw.nees_weight, rw.mag_bias_weight, rw.divergence_penalty,
+            self._memory, self.cfg.decision_interval_s, rw.kind == "relative_mse", self._hold_steps, rw.error_floor_deg,
             self._obs_low, self._obs_high, self._obs, self._reward, self._info,
         )
         return self._obs.astype(np.float32), self._reward.copy()
@@ -229,12 +228,15 @@ class EnvCore:
         """The last step's info: arrays over slots, or Python values of slot ``i``."""
         f = self._info
         out = {}
-        for name, (c, w, kind) in INFO_LAYOUT.items():
-            if i is None:
+        if i is None:
+            for name, (c, w, kind) in INFO_LAYOUT.items():
                 v = f[:, c] if w == 1 else f[:, c : c + w]
                 out[name] = v.astype(bool) if kind == "b" else v.copy()
-            elif w == 1:
-                out[name] = bool(f[i, c]) if kind == "b" else float(f[i, c])
+            return out
+        row = f[i].tolist()  # Python floats in one call (the single env's per-step path)
+        for name, (c, w, kind) in INFO_LAYOUT.items():
+            if w == 1:
+                out[name] = bool(row[c]) if kind == "b" else row[c]
             else:
                 out[name] = f[i, c : c + w].copy()
         return out

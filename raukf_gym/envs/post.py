@@ -56,10 +56,22 @@ def _to_action(v, lo, hi, log, c):
 
 
 @njit(cache=True)
-def map_actions(a, learned, act, params):
+def map_actions(a, learned, act, params, step=None, hold_steps=0.0, paper=None, out=None, mu_max=64.0):
     """Clip ``a (n, k)`` to [-1, 1] and map column ``j`` to parameter row ``learned[j]`` of
-    ``params (3, n)`` (gamma, chi2_threshold, mu; mu rounded), as ``ActionParam.to_value``."""
+    ``params (3, n)`` (gamma, chi2_threshold, mu; mu rounded), as ``ActionParam.to_value``.
+    Slots whose sample index ``step[b] < hold_steps`` get ``paper (3,)`` instead (the start-up
+    hold). ``out = (gamma, chi2_threshold, mu)`` filter arrays, if given, receive the settings
+    (mu clipped to [1, mu_max]). Returns the flat index of the first non-finite action entry, or
+    -1 (nothing written)."""
     for b in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not np.isfinite(a[b, j]):
+                return b * a.shape[1] + j
+    for b in range(a.shape[0]):
+        if step is not None and step[b] < hold_steps:
+            for p in range(3):
+                params[p, b] = paper[p]
+            continue
         for j in range(learned.shape[0]):
             p = learned[j]
             x = min(max(a[b, j], -1.0), 1.0)
@@ -71,6 +83,12 @@ def map_actions(a, learned, act, params):
             if p == 2:
                 v = float(np.round(v))
             params[p, b] = v
+    if out is not None:
+        for b in range(a.shape[0]):
+            out[0][b] = params[0, b]
+            out[1][b] = params[1, b]
+            out[2][b] = int(min(max(params[2, b], 1.0), mu_max))
+    return -1
 
 
 @njit(cache=True, inline="always")
@@ -87,8 +105,8 @@ def post_step(
     q_true, beta_true, bm_true, fault_mask, mag,
     gamma, thr, mu, act, log_p0, log_q0,
     n_samples, interval, dt,
-    clip, nees_w, mb_w, div_pen,
-    memory, interval_s,
+    clip, harm_w, nees_w, mb_w, div_pen,
+    memory, interval_s, mse_reward, hold_steps, err_floor,
     obs_low, obs_high, obs, reward, info,
 ):
     """Fill ``obs (n, N_OBS)``, ``reward (n,)`` and ``info (n, N_INFO)``.
@@ -179,9 +197,25 @@ def post_step(
         s1 = steps if steps > 1.0 else 1.0
         if have_stats:
             a_log = _mean_log_err(st, b)
-            if use_ref:
+            if use_ref and mse_reward:
+                # squared-error gain over the paper filter in units of the paper filter's mean
+                # squared error over this episode's intervals after the hold: intervals weigh in
+                # as they weigh in the episode's RMSE, the scenario's own difficulty cancels
+                mse_a = st[b, K.ST_ERR_SQ_SUM] / s1
+                mse_r = st[n + b, K.ST_ERR_SQ_SUM] / s1 if not diverged[n + b] else 180.0 * 180.0
+                if step[b] - interval >= hold_steps:
+                    memory[b, 10] += mse_r
+                    memory[b, 11] += 1.0
+                floor = err_floor * err_floor
+                scale = max(memory[b, 10] / memory[b, 11], floor) if memory[b, 11] > 0 else max(mse_r, floor)
+                term = (mse_r - mse_a) / scale
+                if term < 0.0:
+                    term *= harm_w
+            elif use_ref:
                 r_log = LOG10_180 if diverged[n + b] else _mean_log_err(st, n + b)
                 term = r_log - a_log
+                if term < 0.0:
+                    term *= harm_w
             else:
                 term = -a_log
             term = min(max(term, -clip), clip)

@@ -53,6 +53,11 @@ class RAUKFEnv(gym.Env):
     is not learned stays at the filter config value and is left out of the action. Values outside
     [-1, 1] are clipped; NaN or inf raise ``ValueError`` naming the entry.
 
+    Start-up hold: decisions that begin before ``startup_hold_s`` (4000 s) run the paper
+    settings whatever the action (the observation's "in force" entries show them). While the
+    filter acquires a large initial error, a low threshold or a large gamma can make it converge
+    to a wrong attitude; the learned tuner engages once the acquisition is over. 0 disables it.
+
     ## Observation Space
 
     ``Box(low, high, (26,), float32)``, only what a flight computer has (no truth); every entry
@@ -69,9 +74,16 @@ class RAUKFEnv(gym.Env):
     ``e_k^ref`` on the same trajectory (run in the same compiled batch), floored at
     ``error_floor_deg`` (1e-3):
 
-    - ``relative_log`` (default): ``r = clip(mean_k log10 e_k^ref - mean_k log10 e_k, -5, 5)``.
+    - ``relative_log`` (default): ``d = mean_k log10 e_k^ref - mean_k log10 e_k``,
+      ``r = clip(d if d >= 0 else harm_weight * d, -5, 5)`` with ``harm_weight`` = 4.
       Positive when the agent beats the paper settings; the scenario's own difficulty (and the
-      30 deg start-up transient) cancels out.
+      30 deg start-up transient) cancels out. Losing to the paper settings costs 4x what beating
+      them earns, so gains on healthy data cannot pay for a worse response to a fault.
+    - ``relative_mse``: ``d = (mean_k (e_k^ref)^2 - mean_k e_k^2) / S``, ``S`` the paper
+      filter's mean squared error over this episode's intervals after the start-up hold (at least
+      ``error_floor_deg^2``); ``r = clip(d if d >= 0 else harm_weight * d, -clip, clip)``. An
+      interval counts as it counts in the episode's RMSE, so a bad fault response outweighs many
+      small gains on healthy data (configs/scenarios/train_mse.yaml: clip 50, harm_weight 1).
     - ``log_error``: ``r = clip(-mean_k log10 e_k, -5, 5)``.
 
     Optional terms: ``- nees_weight |log10(mean NEES / 3)|`` and

@@ -8,8 +8,8 @@ environment changes them every decision interval. A single filter is a batch of 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

@@ -67,7 +67,7 @@ class OrbitParams:
 def parse_epoch(epoch: str) -> _dt.datetime:
     t = _dt.datetime.fromisoformat(epoch.replace("Z", ""))
     if t.tzinfo is not None:
-        t = t.astimezone(_dt.timezone.utc).replace(tzinfo=None)
+        t = t.astimezone(_dt.UTC).replace(tzinfo=None)
     return t
 
 

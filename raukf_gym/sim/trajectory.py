@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import dataclasses
 import io
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from numba import njit
@@ -78,7 +78,7 @@ class Trajectory:
         return {f.name: np.asarray(getattr(self, f.name)[i]) for f in dataclasses.fields(self)}
 
     @staticmethod
-    def stack(trajs: Sequence["Trajectory"]) -> "Trajectory":
+    def stack(trajs: Sequence[Trajectory]) -> Trajectory:
         return Trajectory(
             **{f.name: np.concatenate([getattr(t, f.name) for t in trajs]) for f in dataclasses.fields(Trajectory)}
         )

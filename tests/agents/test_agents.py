@@ -142,7 +142,7 @@ def test_evaluation_of_a_tiny_suite_writes_all_its_files(tmp_path, tiny_suite, t
     assert all(float(r["fault_window_max_deg"]) > 0 for r in fault_rows)
     summary = json.load(open(out / "summary.json"))
     assert "vs_paper" in summary["summary"]["fault"]["learned"]["attitude_rmse_deg"]
-    assert {t["target"][:20] for t in summary["targets"]}
+    assert len(summary["targets"]) == 3 and {t["policy"] for t in summary["targets"]} == {"learned"}
     md = (out / "summary.md").read_text()
     assert "Ratio to the oracle UKF" in md and "| nominal |" in md
 
@@ -189,3 +189,30 @@ def test_unknown_policy_fails_before_any_episode(tmp_path, tiny_suite):
     with pytest.raises(ValueError, match="unknown policy"):
         evaluate_mod.main(["--suite", tiny_suite, "--policies", "paper", "greedy", "--out", str(tmp_path / "e"), "--quiet"])
     assert not (tmp_path / "e").exists()
+
+
+def test_selection_score_takes_the_worst_common_fault_kind():
+    paper = np.array([1.0] * 10 + [1.0] * 8 + [1.0] * 2)
+    kinds = ["none"] * 10 + ["gyro_bias_step"] * 8 + ["mag_stuck"] * 2
+    learned = np.array([0.2] * 10 + [1.5] * 8 + [3.0] * 2)  # mag_stuck: too few episodes to count alone
+    score, overall, group = train_mod.selection_score(learned, paper, kinds)
+    assert overall == pytest.approx(learned.mean())
+    assert (score, group) == (pytest.approx(1.5), "gyro_bias_step")
+    score, overall, group = train_mod.selection_score(paper * 0.5, paper, kinds)
+    assert (score, group) == (pytest.approx(0.5), "all")
+
+
+@pytest.mark.parametrize("hold_s", [0.0, 250.0, 2000.0])
+def test_tune_scores_a_constant_as_the_env_runs_it(hold_s):
+    """The tuner's fast path gives the RMSE of ConstantPolicy run through the env, start-up hold included."""
+    from raukf_gym.envs.config import EnvConfig
+    from raukf_gym.evaluation import run_episodes
+    from raukf_gym.filter import kernel as K
+    from raukf_gym.policies import ConstantPolicy
+
+    cfg = EnvConfig(episode_duration_s=2000.0, decision_interval_s=100.0, startup_hold_s=hold_s, record=True)
+    seeds = [31, 32, 33]
+    fast = tune_mod.EpisodeSet(cfg, seeds).rmse(0.05, 3.0)
+    _, recs = run_episodes(cfg, ConstantPolicy(0.05, 3.0, env_cfg=cfg), seeds)
+    env_rmse = [np.sqrt(np.mean(r[len(r) // 4 :, K.REC_ERR] ** 2)) for r in recs]
+    np.testing.assert_allclose(fast, env_rmse, rtol=1e-6)

@@ -19,7 +19,7 @@ from raukf_gym.envs.vector_env import RAUKFVectorEnv
 from raukf_gym.metrics import episode_metrics
 from raukf_gym.validation import ConfigError
 
-SHORT = dict(episode_duration_s=600.0, decision_interval_s=50.0)  # 12 env steps per episode
+SHORT = dict(episode_duration_s=600.0, decision_interval_s=50.0, startup_hold_s=0.0)  # 12 env steps per episode, actions from the first
 
 
 @pytest.mark.parametrize("env_id", ["raukf_gym/RAUKF-v0", "raukf_gym/RAUKFPaper-v0"])
@@ -174,6 +174,36 @@ def test_reward_bounded_and_divergence_terminates_with_penalty():
         env.step(np.zeros(2, np.float32))
 
 
+def test_harm_weight_scales_only_losses_to_the_paper_policy():
+    rng = np.random.default_rng(4)
+    sequences = [rng.uniform(-1, 1, (6, 2)), np.full((6, 2), -0.5)]  # here: beats the paper, loses to it
+    rewards = {}
+    for w in (1.0, 4.0):
+        env = RAUKFEnv(reward={"harm_weight": w, "clip": 100.0}, **SHORT)
+        r = []
+        for actions in sequences:
+            env.reset(seed=4)
+            r += [env.step(a.astype(np.float32))[1] for a in actions]
+        rewards[w] = np.array(r)
+    r1, r4 = rewards[1.0], rewards[4.0]
+    assert (r1 < 0).any() and (r1 > 0).any()  # the check covers both signs
+    np.testing.assert_allclose(r4, np.where(r1 < 0, 4.0 * r1, r1), rtol=1e-12)
+    with pytest.raises(ConfigError, match="harm_weight"):
+        RAUKFEnv(reward={"harm_weight": 0.5}, **SHORT)
+
+
+def test_startup_hold_runs_the_paper_settings_until_it_ends():
+    env = RAUKFEnv(**{**SHORT, "startup_hold_s": 150.0})  # 50-s decisions: the first three are held
+    env.reset(seed=5)
+    for k in range(5):
+        _, r, _, _, info = env.step(np.array([1.0, -1.0], np.float32))
+        held = k < 3
+        assert (info["gamma"] == 0.01) == held and (info["chi2_threshold"] == pytest.approx(11.3449, abs=1e-4)) == held
+        if held:
+            assert r == 0.0  # the learner is the paper filter on the same trajectory
+    assert info["gamma"] == pytest.approx(1.0) and info["chi2_threshold"] == pytest.approx(1.0)
+
+
 def test_log_error_reward_runs_without_reference():
     env = RAUKFEnv(reward={"kind": "log_error"}, **SHORT)
     env.reset(seed=2)
@@ -233,7 +263,7 @@ def test_sb3_adapter_conventions():
     assert obs.shape == (2, 26)
     single = RAUKFEnv(**SHORT)
     np.testing.assert_array_equal(obs[1], single.reset(seed=12)[0])
-    for k in range(12):
+    for _ in range(12):
         obs, rew, dones, infos = venv.step(np.zeros((2, 2), np.float32))
     assert dones.all() and rew.dtype == np.float32
     assert all("terminal_observation" in i and i["TimeLimit.truncated"] for i in infos)
@@ -271,3 +301,24 @@ def test_train_yaml_is_the_registered_default():
 
     path = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "scenarios", "train.yaml")
     assert env_config_from(path) == EnvConfig()
+
+
+def test_train_mse_yaml_differs_from_train_yaml_only_in_the_reward():
+    import dataclasses
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+
+    path = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "scenarios", "train_mse.yaml")
+    cfg = env_config_from(path)
+    assert cfg.reward.kind == "relative_mse"
+    assert dataclasses.replace(cfg, reward=EnvConfig().reward) == EnvConfig()
+
+
+def test_relative_mse_reward_is_zero_for_the_paper_action_and_bounded():
+    env = RAUKFEnv(reward={"kind": "relative_mse", "clip": 50.0}, **SHORT)
+    env.reset(seed=6)
+    assert all(env.step(np.zeros(2, np.float32))[1] == 0.0 for _ in range(4))
+    rng = np.random.default_rng(6)
+    r = np.array([env.step(rng.uniform(-1, 1, 2).astype(np.float32))[1] for _ in range(6)])
+    assert np.all(np.isfinite(r)) and np.all(np.abs(r) <= 50.0) and np.any(r != 0.0)

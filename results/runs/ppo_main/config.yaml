@@ -7,9 +7,9 @@ args:
   max_minutes: 45.0
   seed: 0
   algo_kwargs:
-    learning_rate: 0.0003
-    n_steps: 64
-    batch_size: 1024
+    learning_rate: 0.0001
+    n_steps: 128
+    batch_size: 2048
     n_epochs: 10
     gamma: 0.99
     gae_lambda: 0.95
@@ -20,11 +20,12 @@ args:
       - 64
       - 64
       log_std_init: -1.0
+  lr_schedule: linear
   normalize_obs: true
   normalize_reward: true
   clip_obs: 10.0
   eval_every_steps: 100000
-  eval_seeds: 16
+  eval_seeds: 64
   eval_base_seed: 900000
   checkpoint_every_steps: 100000
   out_dir: results/runs
@@ -145,16 +146,21 @@ env:
       - mag_spikes
       - mag_stuck
       - gyro_bias_step
+      kind_weights:
+        gyro_bias_step: 5.0
       axes:
       - x
       - y
       - z
       start_fraction:
-      - 0.4
+      - 0.3
       - 0.8
       duration_s:
       - 50.0
       - 500.0
+      gyro_duration_s:
+      - 500.0
+      - 8000.0
       bias_step_nT:
       - 2000.0
       - 30000.0
@@ -175,6 +181,7 @@ env:
       - 20.0
   episode_duration_s: 20000.0
   decision_interval_s: 100.0
+  startup_hold_s: 4000.0
   filter_knows_mag_sigma: true
   action:
     gamma:
@@ -198,6 +205,7 @@ env:
   reward:
     kind: relative_log
     clip: 5.0
+    harm_weight: 4.0
     error_floor_deg: 0.001
     divergence_penalty: -20.0
     nees_weight: 0.0
