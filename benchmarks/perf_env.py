@@ -117,8 +117,9 @@ def main() -> None:
     lines += [
         "",
         f"- vector env at N = 64: **{rows[3][2]:,.0f}** agent filter steps/s (target >= 200,000).",
-        f"- single env: {s['step_us']:.0f} us per env step, of which {s['filter_us']:.0f} us is the compiled filter "
-        f"call (agent + reference, {k} steps each); **{s['overhead_us']:.0f} us** beyond the filter work (target <= 50 us). "
+        f"- single env: {s['step_us']:.1f} us per env step, of which {s['filter_us']:.1f} us is spent in the compiled filter "
+        f"kernel (agent + reference, {k} steps each, timed inside the same env steps); **{s['overhead_us']:.1f} us** beyond "
+        "the filter work (target <= 50 us). "
         f"A reset (new truth, 20000 s) takes {s['reset_ms']:.1f} ms, {s['reset_ms'] * 1e3 / 200:.0f} us per env step over an episode.",
     ]
     update_section(args.out, "Environment", "\n".join(lines))
