@@ -216,3 +216,20 @@ def test_tune_scores_a_constant_as_the_env_runs_it(hold_s):
     _, recs = run_episodes(cfg, ConstantPolicy(0.05, 3.0, env_cfg=cfg), seeds)
     env_rmse = [np.sqrt(np.mean(r[len(r) // 4 :, K.REC_ERR] ** 2)) for r in recs]
     np.testing.assert_allclose(fast, env_rmse, rtol=1e-6)
+
+
+def test_sac_trains_saves_and_loads(tmp_path, tiny_env_config):
+    from raukf_gym.evaluation import LearnedPolicy
+
+    argv = []
+    sac = ["algo=sac", "name=tiny_sac", "algo_kwargs={learning_starts: 64, buffer_size: 2000, batch_size: 32, train_freq: 8}"]
+    for o in [a for a in _train_args(tmp_path, tiny_env_config) if not a.startswith(("algo_kwargs", "name"))] + sac:
+        argv += ["--set", o]
+    assert train_mod.main(argv) == 0
+    run = os.path.join(tmp_path, "tiny_sac")
+    assert json.load(open(os.path.join(run, "run.json")))["algo"] == "sac"
+    obs = np.zeros((3, 26), np.float32)
+    a1, _ = LearnedPolicy(run).predict(obs)
+    a2, _ = LearnedPolicy(run).predict(obs)
+    np.testing.assert_array_equal(a1, a2)
+    assert a1.shape == (3, 2) and np.all(np.abs(a1) <= 1)
