@@ -129,9 +129,17 @@ def selection_score(rmse: np.ndarray, paper_rmse: np.ndarray, kinds: list[str], 
     return score, overall, arg
 
 
+def save_policy(model, vecnorm, model_path: str, vecnorm_path: str) -> None:
+    """The policy and, when there is one, the VecNormalize statistics it needs."""
+    model.save(model_path)
+    if vecnorm is not None:
+        vecnorm.save(vecnorm_path)
+
+
 def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: float):
     from stable_baselines3.common.callbacks import BaseCallback
 
+    from raukf_gym.atomic import write_json_atomic
     from raukf_gym.policies import PaperPolicy
 
     seeds = [args.eval_base_seed + i for i in range(args.eval_seeds)]
@@ -145,6 +153,9 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
             super().__init__()
             self.next_eval = 0
             self.next_ckpt = 0
+            self.last_eval: int | None = None  # step count of the last held-out evaluation
+            self.eval_s = 0.0  # how long it took [s]
+            self.best_score = np.inf
 
         def _on_training_start(self) -> None:
             n = self.model.num_timesteps
@@ -156,7 +167,7 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
                     self.best_score = float(json.load(fh).get("selection_score", np.inf))
 
         def evaluate(self) -> None:
-            if self.model.num_timesteps == getattr(self, "last_eval", None):
+            if self.model.num_timesteps == self.last_eval:
                 return  # already evaluated at this step count (e.g. the time budget ended on it)
             self.last_eval = self.model.num_timesteps
             t_eval = time.time()
@@ -181,24 +192,17 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
             self.eval_s = time.time() - t_eval
             self.logger.record("eval/heldout_rmse_deg", row["heldout_rmse_deg"])
             self.logger.record("eval/rmse_ratio_to_paper", ratio)
-            if score < getattr(self, "best_score", np.inf):
+            if score < self.best_score:
                 # model selection on the held-out episodes of the training distribution (never the test suite)
                 self.best_score = score
-                self.model.save(os.path.join(run_dir, "best_model.zip"))
-                vn = vecnorm_getter()
-                if vn is not None:
-                    vn.save(os.path.join(run_dir, "best_vecnormalize.pkl"))
-                with open(os.path.join(run_dir, "best.json"), "w") as fh:
-                    json.dump(row, fh, indent=2)
+                save_policy(self.model, vecnorm_getter(), os.path.join(run_dir, "best_model.zip"), os.path.join(run_dir, "best_vecnormalize.pkl"))
+                write_json_atomic(os.path.join(run_dir, "best.json"), row)
 
         def save_checkpoint(self) -> None:
             d = os.path.join(run_dir, "checkpoints")
             os.makedirs(d, exist_ok=True)
             n = self.model.num_timesteps
-            self.model.save(os.path.join(d, f"model_{n}.zip"))
-            vn = vecnorm_getter()
-            if vn is not None:
-                vn.save(os.path.join(d, f"vecnormalize_{n}.pkl"))
+            save_policy(self.model, vecnorm_getter(), os.path.join(d, f"model_{n}.zip"), os.path.join(d, f"vecnormalize_{n}.pkl"))
 
         def _on_step(self) -> bool:
             n = self.model.num_timesteps
@@ -209,7 +213,7 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
                 self.save_checkpoint()
                 self.next_ckpt += args.checkpoint_every_steps
             # stop early enough for the final evaluation and save to fit in the budget
-            return (time.time() - t_start + 1.5 * getattr(self, "eval_s", 0.0)) / 60.0 < args.max_minutes
+            return (time.time() - t_start + 1.5 * self.eval_s) / 60.0 < args.max_minutes
 
     return TrainCallback()
 
@@ -312,9 +316,7 @@ def train(args: Args, resume: str | None = None, command: str = "") -> str:
     cb.save_checkpoint()
 
     # 4. save: the policy, its normalisation statistics, what produced them
-    model.save(os.path.join(run_dir, "model.zip"))
-    if vecnorm is not None:
-        vecnorm.save(os.path.join(run_dir, "vecnormalize.pkl"))
+    save_policy(model, vecnorm, os.path.join(run_dir, "model.zip"), os.path.join(run_dir, "vecnormalize.pkl"))
     meta_path = os.path.join(run_dir, "run.json")
     meta = json.load(open(meta_path)) if (resume and os.path.exists(meta_path)) else {"sessions": []}
     meta.update(algo=args.algo, name=args.name, timesteps=int(model.num_timesteps), env_config=args.env_config, seed=args.seed)

@@ -76,9 +76,7 @@ class EpisodeSet:
             bf.R[:] = np.array([np.eye(3) * s.magnetometer.sigma_nT**2 for s in self.scenarios])
         cfg = self.cfg
         N = self.traj.n_steps
-        # as the env: the paper settings until the first decision at or after startup_hold_s
-        interval = cfg.interval_steps
-        n_hold = min(int(np.ceil(cfg.startup_hold_s / cfg.decision_interval_s - 1e-9)) * interval, N)
+        n_hold = min(cfg.startup_hold_steps, N)  # as the env: the paper settings until then
         err_sq = np.zeros(n)
         steps = np.zeros(n)
         t = 0

@@ -89,7 +89,7 @@ class RewardConfig:
     clip: float = param(5.0, lo=0.0, lo_open=True, hi=100.0, doc="|reward| bound of the error term")
     # losing to the paper settings costs more than beating them earns: the log reward alone lets
     # the large gains on healthy data pay for a worse response to a fault
-    harm_weight: float = param(4.0, lo=1.0, hi=100.0, doc="relative_log: factor on a negative term (agent worse than the paper policy)")
+    harm_weight: float = param(4.0, lo=1.0, hi=100.0, doc="relative_log / relative_mse: factor on a negative term (agent worse than the paper policy)")
     error_floor_deg: float = param(1e-3, lo=1e-9, hi=1.0, doc="[deg] errors below this count as this (log terms)")
     divergence_penalty: float = param(-20.0, lo=-1e4, hi=0.0, doc="reward of a step on which the filter diverges")
     nees_weight: float = param(0.0, lo=0.0, hi=100.0, doc="weight of -|log10(NEES / 3)|")
@@ -212,6 +212,12 @@ class EnvConfig:
     @property
     def interval_steps(self) -> int:
         return int(round(self.decision_interval_s / self.scenario.dt_s))
+
+    @property
+    def startup_hold_steps(self) -> int:
+        """Sample index of the first decision that starts at or after ``startup_hold_s``: decisions
+        starting before it run the paper settings."""
+        return int(math.ceil(self.startup_hold_s / self.decision_interval_s - 1e-9)) * self.interval_steps
 
     @property
     def max_episode_steps(self) -> int:

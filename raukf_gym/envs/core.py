@@ -100,7 +100,7 @@ class EnvCore:
         self._params = np.array([np.full(self.n, v) for v in self.fixed.values()])  # (3, n): gamma, threshold, mu
         self.params = {k: self._params[j] for j, k in enumerate(self.fixed)}
         self._paper_params = np.array(list(self.fixed.values()))  # in force during startup_hold_s
-        self._hold_steps = cfg.startup_hold_s / cfg.scenario.dt_s - 1e-9
+        self._hold_steps = float(cfg.startup_hold_steps)
         self._bf_params = (self.bf.gamma, self.bf.chi2_threshold, self.bf.mu)  # learners are rows 0..n-1
         self._mu_max = float(cfg.filter.mu_max)
         self._learned_rows = np.array([list(self.fixed).index(k) for k in self.learned], dtype=np.int64)
@@ -124,8 +124,9 @@ class EnvCore:
         self._zero_stats = np.zeros((n_f, K.N_STATS))
         self._rows = np.arange(self.n)
         self._hist_cols = np.array([I_T, I_RMSE, I_REF_RMSE, I_G, I_THR])
-        # per slot: previous nis_mean, its slow average, anomaly time [s], slow gyro-bias move,
-        # and the bias estimates at the start of the interval (gyro 3, magnetometer 3)
+        # per slot: previous nis_mean, its slow average, anomaly time [s], slow gyro-bias move, the
+        # bias estimates at the start of the interval (gyro 3, magnetometer 3), and the sum and
+        # count of the paper filter's interval MSEs after the hold (relative_mse reward scale)
         self._memory = np.zeros((self.n, 12))
 
     # ------------------------------------------------------------------ reset

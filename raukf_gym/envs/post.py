@@ -114,9 +114,10 @@ def post_step(
     ``st (n_filters, N_STATS)``: the interval statistics, learners first, references at
     ``n + i`` when ``use_ref``; ``have_stats=False`` (at reset) gives the healthy defaults.
     ``act (3, 4)``: (lo, hi, log, center) of gamma, chi2_threshold, mu.
-    ``memory (n, 10)``: per slot the last interval's entry 0, its slow average, the anomaly time
-    [s], the slow gyro-bias move, and the gyro and magnetometer bias estimates at the start of the
-    interval; updated here when ``have_stats`` (entry 20 is the value before this interval, the
+    ``memory (n, 12)``: per slot the last interval's entry 0, its slow average, the anomaly time
+    [s], the slow gyro-bias move, the gyro and magnetometer bias estimates at the start of the
+    interval, and (``relative_mse``) the sum and count of the paper filter's interval MSEs after
+    the hold; updated here when ``have_stats`` (entry 20 is the value before this interval, the
     other memory entries include it).
     """
     a_slow = 1.0 - np.exp(-interval_s / NIS_SLOW_TAU_S)
@@ -209,15 +210,13 @@ def post_step(
                 floor = err_floor * err_floor
                 scale = max(memory[b, 10] / memory[b, 11], floor) if memory[b, 11] > 0 else max(mse_r, floor)
                 term = (mse_r - mse_a) / scale
-                if term < 0.0:
-                    term *= harm_w
             elif use_ref:
                 r_log = LOG10_180 if diverged[n + b] else _mean_log_err(st, n + b)
                 term = r_log - a_log
-                if term < 0.0:
-                    term *= harm_w
             else:
                 term = -a_log
+            if use_ref and term < 0.0:
+                term *= harm_w  # losing to the paper policy
             term = min(max(term, -clip), clip)
             if nees_w > 0:
                 nees = st[b, K.ST_NEES_SUM] / s1
