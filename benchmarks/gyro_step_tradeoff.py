@@ -27,7 +27,7 @@ sys.path.insert(0, REPO)
 
 from raukf_gym import evaluation as E  # noqa: E402
 from raukf_gym.atomic import write_text_atomic  # noqa: E402
-from raukf_gym.envs.config import draw_scenario, env_config_from  # noqa: E402
+from raukf_gym.envs.config import env_config_from  # noqa: E402
 from raukf_gym.envs.core import OBS_SPEC  # noqa: E402
 from raukf_gym.policies import PaperPolicy  # noqa: E402
 
@@ -37,10 +37,12 @@ THRESHOLDS = (3.0, 7.8, 11.34, 30.0, 1000.0)
 WATCHED = (0, 1, 21, 22, 23, 24)  # mean NIS, max NIS, slow NIS, anomaly time, gyro-bias move, its slow average
 
 
+TRAIN_ENV = env_config_from(os.path.join(REPO, "configs", "scenarios", "train.yaml"))
+
+
 def threshold_action(thr: float) -> float:
     """The action entry that sets the threshold ``thr`` in the training env."""
-    cfg = env_config_from(os.path.join(REPO, "configs", "scenarios", "train.yaml"))
-    return float(cfg.action.chi2_threshold.to_action(thr, cfg.centers()["chi2_threshold"]))
+    return float(TRAIN_ENV.action.chi2_threshold.to_action(thr, TRAIN_ENV.centers()["chi2_threshold"]))
 
 
 class DetectAndSwitch:
@@ -58,14 +60,8 @@ class DetectAndSwitch:
         return a, state
 
 
-def run_policy(suite, sc, policy, seeds):
-    env_cfg = E.scenario_env_config(suite, sc)
-    core, recs = E.run_episodes(env_cfg, policy, seeds, lambda rng, options: draw_scenario(env_cfg, rng))
-    return E.run_metrics(sc, core, recs)
-
-
 def detectability(n_episodes: int, base_seed: int) -> list[str]:
-    cfg = dataclasses.replace(env_config_from(os.path.join(REPO, "configs", "scenarios", "train.yaml")), record=True)
+    cfg = dataclasses.replace(TRAIN_ENV, record=True)
     obs_log = []
 
     class Recorder(PaperPolicy):
@@ -150,7 +146,8 @@ def main() -> None:
     for high in (11.3449, 1000.0):
         for trigger in (0.03, 0.1):
             pol = DetectAndSwitch(3.0, high, trigger)
-            cells = [f"{np.mean([r['attitude_rmse_deg'] for r in run_policy(suite, sc, pol, seeds)]) / paper[sc.name]:.2f}" for sc in suite.scenarios]
+            rows = {sc.name: E.run_scenario(suite, sc, lambda env_cfg, pol=pol: pol, "detect_and_switch", seeds) for sc in suite.scenarios}
+            cells = [f"{np.mean([r['attitude_rmse_deg'] for r in rows[sc.name]]) / paper[sc.name]:.2f}" for sc in suite.scenarios]
             out.append(f"| threshold {high:g} | {trigger:g} | " + " | ".join(cells) + " |")
     text = "\n".join(out).replace("{elapsed}", f"{time.time() - t0:.0f}") + "\n"
     write_text_atomic(args.out, text)

@@ -273,8 +273,13 @@ def run_metrics(sc: SuiteScenario, core, recs: list[np.ndarray]) -> list[dict]:
 
 def _job(args) -> list[dict]:
     suite, sc, spec, label, seeds = args
+    return run_scenario(suite, sc, lambda env_cfg: policy_from_spec(spec, env_cfg), label, seeds)
+
+
+def run_scenario(suite: SuiteConfig, sc: SuiteScenario, make_policy, label: str, seeds: Sequence[int]) -> list[dict]:
+    """One scenario for one policy (``make_policy(env_cfg)``) on ``seeds``: a metrics row per seed."""
     env_cfg = scenario_env_config(suite, sc)
-    policy = policy_from_spec(spec, env_cfg)
+    policy = make_policy(env_cfg)
     faults = sc.faults
 
     def scenario_fn(rng, options):
