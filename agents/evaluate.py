@@ -2,16 +2,20 @@
 
     raukf-gym evaluate --suite configs/scenarios/test.yaml \\
         --policies paper ukf q_only r_only oracle best_constant model:RUN_DIR \\
-        --seeds 10 --out DIR --workers 2
+        --seeds 10 --out DIR --workers 2 [--backend ray [--ray-address auto]]
 
 Policies: ``paper``, ``ukf``, ``q_only``, ``r_only``, ``oracle``, ``random``,
 ``constant:gamma=G,chi2_threshold=T``, ``best_constant[:FILE]`` (default
 results/tuning/best_constant.json) and ``model:RUN_DIR[@best]`` (a run's saved SB3 model with its
-VecNormalize statistics, verified against the run's manifest). Every spec is checked, and every
-model loaded, before any episode runs. Writes ``--out`` (default ``runs/evaluate__<time>``):
-``runs.csv`` (one row per scenario, policy and seed), ``summary.md`` / ``summary.json`` (mean,
-95 % CI, paired difference from the paper policy with a Wilcoxon test, lost runs, the targets)
-and ``fig_<scenario>.png``; then prints the suite table. The suite format: configs/README.md.
+VecNormalize statistics, verified against the run's manifest, acting through the action mapping
+it was trained with). ``model:DIR`` of a multi-seed training (``raukf-gym train --seeds``) is one
+policy with a run per training seed. Every spec is checked, and every model loaded, before any
+episode runs. Writes ``--out`` (default ``runs/evaluate__<time>``): ``runs.csv`` (one row per
+scenario, policy run and seed), ``summary.md`` / ``summary.json`` (mean, 95 % CI, paired
+difference from the paper policy with a Wilcoxon test, lost runs; for learned policies the
+across-seeds IQM and mean with stratified-bootstrap CIs, the probability of improvement over each
+baseline and the targets), ``fig_<scenario>.png`` and ``fig_probability_of_improvement.png``;
+then prints the suite table. The suite format: configs/README.md.
 """
 
 from __future__ import annotations
@@ -23,8 +27,18 @@ import time
 DEFAULT_POLICIES = ["paper", "ukf", "q_only", "r_only", "oracle", "best_constant"]
 
 
-def evaluate(suite_path: str, policies: list[str], seeds: int | None, out: str, workers: int, command: str, progress: bool = True) -> list[str]:
-    from raukf_gym.evaluation import load_suite, policy_from_spec, policy_labels, run_campaign, scenario_env_config, suite_table, write_outputs
+def evaluate(
+    suite_path: str,
+    policies: list[str],
+    seeds: int | None,
+    out: str,
+    workers: int,
+    command: str,
+    progress: bool = True,
+    backend: str = "local",
+    ray_address: str | None = None,
+) -> tuple[list[str], dict]:
+    from raukf_gym.evaluation import expand_specs, load_suite, policy_from_spec, policy_labels, run_campaign, scenario_env_config, suite_table, write_outputs
     from raukf_gym.validation import ConfigError
 
     suite = load_suite(suite_path)
@@ -32,28 +46,37 @@ def evaluate(suite_path: str, policies: list[str], seeds: int | None, out: str, 
         policy_labels(policies)
     except ValueError as exc:
         raise ConfigError(f"--policies: {exc}") from None
-    # check every policy spec before any episode runs (a missing or corrupt model fails here, not mid-run)
+    # check every policy run before any episode runs (a missing or corrupt model fails here, not mid-run)
+    runs = expand_specs(policies)
     for sc in suite.scenarios:
         env_cfg = scenario_env_config(suite, sc)
-        for spec in policies:
-            policy_from_spec(spec, env_cfg)
+        for run in runs:
+            policy_from_spec(run.spec, env_cfg)
     t0 = time.time()
-    rows = run_campaign(suite, policies, seeds=seeds, workers=workers, progress=progress)
-    paths = write_outputs(rows, suite, out, command, time.time() - t0)
-    if progress:
+    report: dict = {}
+    rows = run_campaign(suite, policies, seeds=seeds, workers=workers, progress=progress, backend=backend, ray_address=ray_address, report=report)
+    paths = write_outputs(rows, suite, out, command, time.time() - t0, campaign=report)
+    if progress and rows:
         print(suite_table(rows))
     print(f"evaluated {len(policies)} policies x {len(suite.scenarios)} scenarios x {seeds or suite.seeds} seeds in {time.time() - t0:.0f} s -> {out}")
-    return paths
+    print(
+        f"campaign: {report['jobs']} jobs on {report['backend']} ({report['workers']} workers): "
+        f"{report['completed']} completed, {report['retried']} retried, {len(report['failed'])} failed"
+    )
+    return paths, report
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from raukf_gym.campaign import add_backend_arguments
+
     p.add_argument("--suite", default="configs/scenarios/test.yaml", metavar="FILE", help="scenario suite (format: configs/README.md; default: %(default)s)")
     p.add_argument("--policies", nargs="+", default=DEFAULT_POLICIES, metavar="SPEC", help="policies to compare on paired seeds (default: %(default)s); forms: "
-                   "paper, ukf, q_only, r_only, oracle, random, constant:gamma=G,chi2_threshold=T, best_constant[:FILE], model:RUN_DIR[@best]")  # fmt: skip
+                   "paper, ukf, q_only, r_only, oracle, process_fault, random, constant:gamma=G,chi2_threshold=T, best_constant[:FILE], "
+                   "model:RUN_DIR[@best] (a multi-seed training directory: one policy, a run per seed)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=None, help="paired seeds per scenario (default: the suite's)")
     p.add_argument("--out", default=None, metavar="DIR", help="output directory, relative to the working directory (default: a new runs/evaluate__<time>)")
     p.add_argument("--force", action="store_true", help="write into --out even if it is not empty")
-    p.add_argument("--workers", type=int, default=2, help="processes, one (scenario, policy) job each (default: %(default)s)")
+    add_backend_arguments(p, 2, "worker processes or Ray CPUs; one (scenario, policy) job each (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no table at the end")
 
 
@@ -63,10 +86,14 @@ def run(ns: argparse.Namespace, command: str) -> int:
 
     if ns.seeds is not None and not 1 <= ns.seeds <= 10000:
         raise ConfigError(f"--seeds {ns.seeds} is out of range: allowed 1 <= seeds <= 10000")
-    if not 1 <= ns.workers <= 256:
-        raise ConfigError(f"--workers {ns.workers} is out of range: allowed 1 <= workers <= 256")
+    from raukf_gym.campaign import check_backend_arguments
+
+    check_backend_arguments(ns)
     out = check_out_dir(ns.out or default_out("evaluate"), force=ns.force)
-    evaluate(ns.suite, ns.policies, ns.seeds, out, ns.workers, command, progress=not ns.quiet)
+    _, report = evaluate(ns.suite, ns.policies, ns.seeds, out, ns.workers, command, progress=not ns.quiet, backend=ns.backend, ray_address=ns.ray_address)
+    if report["failed"]:
+        print(f"warning: {len(report['failed'])} job(s) failed twice and are missing from the tables: " + ", ".join(f["job"] for f in report["failed"]), file=sys.stderr)
+        return 1
     return 0
 
 

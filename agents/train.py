@@ -1,19 +1,21 @@
-"""Train a policy that sets the RAUKF's gamma and fault threshold online (stable-baselines3).
+"""Train a policy that sets the RAUKF's adaptation and process-fault settings online (stable-baselines3).
 
     raukf-gym train --config configs/agents/ppo.yaml [--set key=value ...] [--out RUN_DIR] [--force]
     raukf-gym train --resume RUN_DIR [--set total_timesteps=N]
 
 Reads top to bottom: args -> run directory -> vector env -> VecNormalize -> SB3 algorithm ->
-callbacks (checkpoints, held-out evaluation) -> learn -> save.
+callbacks (checkpoints, validation) -> learn -> save.
 
 The run directory is ``--out`` (relative to the working directory) or a new
 ``runs/<name>__<seed>__<time>``; a new run never writes into a non-empty directory unless
 ``--force`` (which first removes the old run's files). It holds ``model.zip`` and
 ``vecnormalize.pkl`` (the final policy), ``best_model.zip``, ``best_vecnormalize.pkl`` and
-``best.json`` (the policy with the lowest held-out score, selected on held-out episodes of the
-training distribution), ``manifest.json`` (SHA-256 of every saved policy file, checked on load),
+``best.json`` (the policy with the lowest selection score on the validation suite,
+``eval_suite``, see :func:`selection_score`; the untrained policy is evaluated first, so with
+the warm start the best model is never worse there than the env's action-0 setting over the
+suite, nor by more than ``selection_tolerance`` on any scenario), ``manifest.json`` (SHA-256 of every saved policy file, checked on load),
 ``config.yaml`` (these args and the env config), ``run.json`` (every start of the run: command,
-steps, wall time, how it ended), ``metrics.csv`` (held-out evaluation during training),
+steps, wall time, how it ended), ``metrics.csv`` (validation during training),
 ``learning_curve.png``, and (not committed) ``checkpoints/step_<n>/`` and ``tb/`` (TensorBoard).
 Every file is written whole or not at all; ``--resume`` verifies each checkpoint and falls back
 to the newest good one.
@@ -41,6 +43,7 @@ RUN_FILES = (
     "config.yaml", "run.json", "metrics.csv", "learning_curve.png", "COMMAND.txt",
 )  # fmt: skip
 RUN_DIRS = ("checkpoints", "tb")
+WARM_STARTS = ("zero_action", "none")
 
 
 @dataclass
@@ -57,9 +60,17 @@ class Args:
     normalize_obs: bool = arg(True, "VecNormalize the observations (statistics saved with every model)")
     normalize_reward: bool = arg(True, "VecNormalize the rewards")
     clip_obs: float = arg(10.0, "VecNormalize observation clip")
-    eval_every_steps: int = arg(100_000, "held-out evaluation period (env steps)")
-    eval_seeds: int = arg(16, "held-out episodes of the training distribution per evaluation")
-    eval_base_seed: int = arg(900_000, "first held-out episode seed")
+    eval_every_steps: int = arg(100_000, "validation period (env steps); the untrained policy is evaluated first")
+    eval_suite: str = arg("configs/scenarios/validation.yaml", "the validation suite: checkpoint selection and learning curves (never the test suite)")
+    eval_seeds: int = arg(3, "validation seeds per scenario (the suite's first ones)")
+    selection_tolerance: float = arg(
+        0.03, "checkpoint selection: a policy more than this fraction worse than action 0 on any validation scenario is ranked by that loss, not by its suite mean"
+    )
+    warm_start: str = arg(
+        "zero_action",
+        "zero_action: the policy's mean action starts at exactly 0 (the env's action-0 setting; "
+        "with configs/scenarios/train_best_constant.yaml the best constant); none: SB3's initialisation",
+    )
     checkpoint_every_steps: int = arg(100_000, "checkpoint period (env steps)")
     torch_threads: int = arg(1, "torch threads (1 is fastest for these small networks)")
     progress_bar: bool = arg(True, "SB3's progress bar (needs rich, a dependency)")
@@ -67,12 +78,14 @@ class Args:
     def check(self) -> None:
         if self.algo not in ("ppo", "sac"):
             raise ConfigError(f"algo = {self.algo!r}: allowed 'ppo' or 'sac'")
+        if self.warm_start not in WARM_STARTS:
+            raise ConfigError(f"warm_start = {self.warm_start!r}: allowed {list(WARM_STARTS)}")
         if self.lr_schedule not in ("constant", "linear"):
             raise ConfigError(f"lr_schedule = {self.lr_schedule!r}: allowed 'constant' or 'linear'")
         if not self.name or os.sep in self.name or self.name in (".", ".."):
             raise ConfigError(f"name = {self.name!r} must be a plain directory name (no '{os.sep}')")
         check_ranges(self, {k: 1 for k in ("n_envs", "total_timesteps", "eval_every_steps", "eval_seeds", "checkpoint_every_steps", "torch_threads")})
-        check_ranges(self, {"seed": 0, "eval_base_seed": 0, "max_minutes": 1e-6, "clip_obs": 1e-6})
+        check_ranges(self, {"seed": 0, "max_minutes": 1e-6, "clip_obs": 1e-6})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -94,41 +107,32 @@ class NormalizedModel:
         return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
-def heldout_rmse(env_cfg, policy, seeds) -> tuple[np.ndarray, list[str]]:
-    """Attitude RMSE over [T/4, T) of each held-out episode (the evaluation's default window;
-    a diverged run's missing samples count as lost, see :mod:`raukf_gym.metrics`), and each
-    episode's fault kind ("none" without a fault)."""
-    from raukf_gym.evaluation import run_episodes
-    from raukf_gym.filter import kernel as K
-    from raukf_gym.metrics import lost_filled
+def validation_rmse(suite, env_cfg, policy, n_seeds: int) -> dict[str, np.ndarray]:
+    """Attitude RMSE over each validation scenario's window (lost runs count, see
+    :mod:`raukf_gym.metrics`) on the suite's first ``n_seeds`` seeds: scenario -> (n_seeds,).
+    The scenarios modify the training env ``env_cfg`` (its physics, filter and action mapping)."""
+    from raukf_gym.evaluation import run_scenario
 
-    cfg = dataclasses.replace(env_cfg, record=True, reward=dataclasses.replace(env_cfg.reward, kind="log_error"))
-    core, recs = run_episodes(cfg, policy, seeds)
-    n = core.n_samples
-    out = []
-    for rec in recs:
-        e = np.full(n, np.nan)
-        e[: rec.shape[0]] = rec[:, K.REC_ERR]
-        out.append(float(np.sqrt(np.mean(lost_filled(e[n // 4 :]) ** 2))))
-    kinds = [sc.faults[0].kind if sc.faults else "none" for sc in core.scenarios]
-    return np.array(out), kinds
+    seeds = [suite.base_seed + i for i in range(n_seeds)]
+    return {sc.name: np.array([r["attitude_rmse_deg"] for r in run_scenario(suite, sc, lambda _: policy, "", seeds, base=env_cfg)]) for sc in suite.scenarios}
 
 
-def selection_score(rmse: np.ndarray, paper_rmse: np.ndarray, kinds: list[str], min_group: int = 8) -> tuple[float, float, str]:
-    """Model-selection score on held-out episodes: the larger of the overall mean-RMSE ratio to
-    the paper policy and the worst such ratio within a fault kind with >= ``min_group`` episodes.
-    A policy that wins on average but loses on one common kind of episode does not get picked.
-    Returns (score, overall ratio, the group that set the score)."""
-    overall = float(np.mean(rmse) / np.mean(paper_rmse))
-    score, arg_ = overall, "all"
-    k = np.array(kinds)
-    for g in sorted(set(kinds)):
-        m = k == g
-        if m.sum() >= min_group:
-            r = float(np.mean(rmse[m]) / np.mean(paper_rmse[m]))
-            if r > score:
-                score, arg_ = r, g
-    return score, overall, arg_
+def selection_score(rmse: dict[str, np.ndarray], ref_rmse: dict[str, np.ndarray], tolerance: float = 0.0) -> tuple[float, float, str]:
+    """Model-selection score on the validation suite (lower is better; the untrained, warm-started
+    policy scores 1.0). A policy whose every scenario mean RMSE is within ``1 + tolerance`` of the
+    reference (the action-0 policy of the training env) scores its suite mean-RMSE ratio; one
+    that loses more than that on any scenario scores its worst per-scenario ratio (> 1 +
+    tolerance), so a policy that wins on average but loses on one kind of scenario is not picked.
+    Returns (score, suite ratio, the scenario that set the score, or "all")."""
+    overall = float(np.mean(np.concatenate(list(rmse.values()))) / np.mean(np.concatenate(list(ref_rmse.values()))))
+    worst, worst_sc = -np.inf, "all"
+    for sc, v in rmse.items():
+        r = float(np.mean(v) / np.mean(ref_rmse[sc]))
+        if r > worst:
+            worst, worst_sc = r, sc
+    if worst > 1.0 + tolerance and worst > overall:
+        return worst, overall, worst_sc
+    return overall, overall, "all"
 
 
 def write_metrics(path: str, rows: list[dict]) -> None:
@@ -149,11 +153,15 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
     from stable_baselines3.common.callbacks import BaseCallback
 
     from raukf_gym.atomic import write_json_atomic
+    from raukf_gym.evaluation import load_suite
+    from raukf_gym.paths import resolve_input
     from raukf_gym.policies import PaperPolicy
     from raukf_gym.policy_io import save_checkpoint, save_policy
 
-    seeds = [args.eval_base_seed + i for i in range(args.eval_seeds)]
-    paper_rmse, kinds = heldout_rmse(env_cfg, PaperPolicy(env_cfg), seeds)
+    suite = load_suite(resolve_input(args.eval_suite))
+    # the reference: the action-0 policy of the training env (the paper settings, or the best
+    # constant with train_best_constant.yaml), on the same validation episodes
+    ref_rmse = validation_rmse(suite, env_cfg, PaperPolicy(env_cfg), args.eval_seeds)
     metrics_path = os.path.join(run_dir, "metrics.csv")
 
     class TrainCallback(BaseCallback):
@@ -182,33 +190,34 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
                 return  # already evaluated at this step count (e.g. the time budget ended on it)
             self.last_eval = self.model.num_timesteps
             t_eval = time.time()
-            rmse, _ = heldout_rmse(env_cfg, NormalizedModel(self.model, vecnorm_getter()), seeds)
-            score, ratio, worst_group = selection_score(rmse, paper_rmse, kinds)
+            rmse = validation_rmse(suite, env_cfg, NormalizedModel(self.model, vecnorm_getter()), args.eval_seeds)
+            score, ratio, worst_group = selection_score(rmse, ref_rmse, args.selection_tolerance)
             row = {
                 "timesteps": self.model.num_timesteps,
                 "wall_s": round(time.time() - t_start, 1),
-                "heldout_rmse_deg": float(np.mean(rmse)),
-                "paper_rmse_deg": float(np.mean(paper_rmse)),
-                "rmse_ratio_to_paper": ratio,
+                "validation_rmse_deg": float(np.mean(np.concatenate(list(rmse.values())))),
+                "reference_rmse_deg": float(np.mean(np.concatenate(list(ref_rmse.values())))),
+                "ratio_to_reference": ratio,
                 "selection_score": score,
                 "score_group": worst_group,
                 "ep_rew_mean": float(np.mean([e["r"] for e in self.model.ep_info_buffer])) if self.model.ep_info_buffer else float("nan"),
+                **{f"rmse_{sc}": float(np.mean(v)) for sc, v in rmse.items()},
             }
             metrics.append(row)
             write_metrics(metrics_path, metrics)
             self.eval_s = time.time() - t_eval
-            self.logger.record("eval/heldout_rmse_deg", row["heldout_rmse_deg"])
-            self.logger.record("eval/rmse_ratio_to_paper", ratio)
+            self.logger.record("eval/validation_rmse_deg", row["validation_rmse_deg"])
+            self.logger.record("eval/ratio_to_reference", ratio)
             best = score < self.best_score
             if best:
-                # model selection on the held-out episodes of the training distribution (never the test suite)
+                # model selection on the validation suite (never the test suite)
                 self.best_score = score
                 save_policy(self.model, vecnorm_getter(), run_dir, "best", args.algo)
                 write_json_atomic(os.path.join(run_dir, "best.json"), row)
             if verbose:
                 print(
-                    f"[eval] step {row['timesteps']:>9,}  {time.time() - t_start:6.0f} s  held-out RMSE {row['heldout_rmse_deg']:.4f} deg "
-                    f"= {ratio:.3f} x paper  (selection score {score:.3f}, {worst_group}){'  new best' if best else ''}",
+                    f"[eval] step {row['timesteps']:>9,}  {time.time() - t_start:6.0f} s  validation RMSE {row['validation_rmse_deg']:.4f} deg "
+                    f"= {ratio:.3f} x action 0  (selection score {score:.3f}, {worst_group}){'  new best' if best else ''}",
                     flush=True,
                 )
 
@@ -231,6 +240,19 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
             return (time.time() - t_start + 1.5 * self.eval_s) / 60.0 < args.max_minutes
 
     return TrainCallback()
+
+
+def zero_mean_action(model) -> None:
+    """Warm start: the last layer of the policy's mean (PPO ``action_net``, SAC ``actor.mu``) set
+    to zero, so the untrained policy's deterministic action is exactly 0 for every observation,
+    the env's action-0 setting. Its gradients are not zero (they scale with the hidden
+    activations), so learning starts from there."""
+    import torch
+
+    layer = model.policy.action_net if hasattr(model.policy, "action_net") else model.actor.mu
+    with torch.no_grad():
+        layer.weight.zero_()
+        layer.bias.zero_()
 
 
 def load_checkpoint(args: Args, run_dir: str, venv):
@@ -345,6 +367,8 @@ def train(args: Args, run_dir: str, resume: bool = False, command: str = "", ver
             model = algo_cls("MlpPolicy", venv, seed=args.seed, device="cpu", tensorboard_log=os.path.join(run_dir, "tb"), verbose=0, **kwargs)
         except (TypeError, ValueError, AssertionError) as exc:
             raise ConfigError(f"algo_kwargs = {args.algo_kwargs!r}: {args.algo.upper()} rejects them ({exc})") from None
+        if args.warm_start == "zero_action":
+            zero_mean_action(model)
         write_text_atomic(os.path.join(run_dir, "config.yaml"), yaml.safe_dump({"args": dataclasses.asdict(args), "env": to_mapping(env_cfg)}, sort_keys=False))
         session = {"command": command, "start_timesteps": 0}
     vecnorm = venv if isinstance(venv, VecNormalize) else None
@@ -384,21 +408,96 @@ def train(args: Args, run_dir: str, resume: bool = False, command: str = "", ver
         best = json.load(open(os.path.join(run_dir, "best.json"))) if os.path.exists(os.path.join(run_dir, "best.json")) else None
         print(f"trained {model.num_timesteps} steps in {time.time() - t_start:.0f} s -> {run_dir}")
         if last:
-            print(f"  final model: held-out RMSE {float(last['heldout_rmse_deg']):.4f} deg = {float(last['rmse_ratio_to_paper']):.3f} x paper")
+            print(f"  final model: validation RMSE {float(last['validation_rmse_deg']):.4f} deg = {float(last['ratio_to_reference']):.3f} x action 0")
         if best:
             print(f"  best model (step {int(float(best['timesteps']))}): selection score {float(best['selection_score']):.3f}  -> model:{run_dir}@best")
     return run_dir
 
 
+def train_job(args: dict, run_dir: str, command: str, verbose: bool = False) -> dict:
+    """One training seed as a campaign job: small arguments in, a summary of the run out."""
+    a = Args(**args)
+    train(a, run_dir, resume=False, command=command, verbose=verbose)
+    meta = json.load(open(os.path.join(run_dir, "run.json")))
+    rows = read_metrics(os.path.join(run_dir, "metrics.csv"))
+    return {
+        "seed": a.seed,
+        "run_dir": run_dir,
+        "timesteps": meta["timesteps"],
+        "wall_s": meta["train_wall_s_total"],
+        "final_ratio": float(rows[-1]["ratio_to_reference"]) if rows else None,
+    }
+
+
+def train_seeds(args: Args, seeds: list[int], out: str | None, force: bool, command: str, backend: str, workers: int, ray_address: str | None, verbose: bool) -> int:
+    """Several training seeds, one campaign job each: ``<out>/<name>__<seed>/`` (default out: a new
+    ``runs/<name>__<time>``), and ``campaign.json`` and ``learning_curves.png`` (every seed) there."""
+    from raukf_gym.atomic import write_json_atomic
+    from raukf_gym.campaign import Job, run_campaign
+    from raukf_gym.paths import check_out_dir, default_out
+
+    parent = check_out_dir(out or default_out(args.name), force=force)
+    jobs = []
+    for sd in seeds:
+        run_dir = check_out_dir(os.path.join(parent, f"{args.name}__{sd}"), force=force)
+        a = dataclasses.replace(args, seed=sd, progress_bar=False)
+        jobs.append(Job(f"seed {sd}", "raukf_gym.agents.train:train_job", {"args": dataclasses.asdict(a), "run_dir": run_dir, "command": command, "verbose": verbose}))
+
+    def done(r) -> None:
+        if verbose:
+            v = r.value or {}
+            print(
+                f"[train] {r.key}: "
+                + (
+                    f"{v['timesteps']} steps in {v['wall_s']:.0f} s, final validation ratio to action 0 {v['final_ratio']:.3f} -> {v['run_dir']}"
+                    if r.ok
+                    else f"FAILED after {r.attempts} attempts: {r.error}"
+                ),
+                flush=True,
+            )
+
+    rep = run_campaign(jobs, backend, workers, ray_address, on_done=done)
+    write_json_atomic(os.path.join(parent, "campaign.json"), {"command": command, **rep.summary(), "runs": [r.value for r in rep.results if r.ok]})
+    from raukf_gym.plots import seed_learning_curves
+
+    seed_learning_curves([r.value["run_dir"] for r in rep.results if r.ok], os.path.join(parent, "learning_curves.png"))
+    print("campaign: " + rep.line() + f" -> {parent}")
+    return 1 if rep.failed else 0
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from raukf_gym.campaign import add_backend_arguments
+
     add_config_args(p, Args, "configs/agents/ppo.yaml")
     p.add_argument("--out", default=None, metavar="RUN_DIR", help="run directory, relative to the working directory (default: a new runs/<name>__<seed>__<time>)")
     p.add_argument("--force", action="store_true", help="start a new run in --out even if it holds an old run (its files are removed first)")
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR from its newest good checkpoint (--set applies, e.g. total_timesteps)")
+    p.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="SEED",
+        help="train these seeds, one campaign job each, into <out>/<name>__<seed>/ (replaces the seed field)",
+    )
+    add_backend_arguments(p, 2, "with --seeds: seeds trained at a time, processes or Ray workers (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no per-evaluation lines")
 
 
 def run(ns: argparse.Namespace, command: str) -> int:
+    if ns.ray_address and ns.backend != "ray":
+        raise ConfigError("--ray-address needs --backend ray")
+    if ns.seeds is not None:
+        if ns.resume:
+            raise ConfigError("--seeds starts new runs; resume each run with --resume RUN_DIR")
+        if any(sd < 0 for sd in ns.seeds) or len(set(ns.seeds)) != len(ns.seeds):
+            raise ConfigError(f"--seeds {' '.join(map(str, ns.seeds))}: allowed distinct seeds >= 0")
+        if not 1 <= ns.workers <= 256:
+            raise ConfigError(f"--workers {ns.workers} is out of range: allowed 1 <= workers <= 256")
+        args = load_args(Args, ns.config, ns.overrides)
+        return train_seeds(args, ns.seeds, ns.out, ns.force, command, ns.backend, ns.workers, ns.ray_address, verbose=not ns.quiet)
+    if ns.backend != "local":
+        raise ConfigError("--backend ray runs campaign jobs: give the training seeds with --seeds")
     if ns.resume:
         if ns.out or ns.force:
             raise ConfigError("--resume continues a run in its own directory: leave out --out and --force")

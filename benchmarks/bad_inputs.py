@@ -78,6 +78,11 @@ CASES: list[tuple[str, tuple[str, ...]]] = [
     ("evaluate --seeds 0", ("--seeds 0", "1 <= seeds")),
     ("evaluate --workers 0", ("--workers 0", "1 <= workers")),
     ("evaluate --out {a_file}", ("--out", "is a file")),
+    ("select {tmp}/no_run", ("RUN_DIR", "no_run", "not a training run")),
+    ("select {run_dir} --seeds 0", ("--seeds 0", "1 <= seeds")),
+    ("select {run_dir} --tolerance -1", ("--tolerance -1.0", "0 <= tolerance")),
+    ("select {run_dir} --suite {tmp}/missing.yaml", ("missing.yaml", "not found")),
+    ("select {run_dir} --workers 0", ("--workers 0", "1 <= workers")),
     ("frobnicate", ("invalid choice: 'frobnicate'",)),
 ]
 

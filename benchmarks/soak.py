@@ -125,8 +125,11 @@ def bad_input_table(tmp: str) -> list[dict]:
     env = os.path.join(tmp, "env.yaml")
     with open(env, "w") as fh:
         fh.write("episode_duration_s: 1000.0\n")
+    suite = os.path.join(tmp, "validation.yaml")
+    with open(suite, "w") as fh:  # a one-scenario validation suite of the tiny episodes
+        fh.write(f"env_config: {env}\nseeds: 2\nscenarios:\n  - {{name: nominal, duration_s: 1000.0, randomize: {{faults: {{probability: 0.0}}}}, nominal: true}}\n")
     run_dir = os.path.join(tmp, "tiny_run")
-    args = ["env_config=" + env, "n_envs=4", "total_timesteps=128", "eval_every_steps=128", "eval_seeds=2", "checkpoint_every_steps=128",
+    args = ["env_config=" + env, "eval_suite=" + suite, "n_envs=4", "total_timesteps=128", "eval_every_steps=128", "eval_seeds=2", "checkpoint_every_steps=128",
             "progress_bar=false", "algo_kwargs={n_steps: 32, batch_size: 64, n_epochs: 1}"]  # fmt: skip
     assert main(["train", *[x for a in args for x in ("--set", a)], "--out", run_dir, "--quiet"]) == 0
     ph = prepare(os.path.join(tmp, "bad"), run_dir)
@@ -182,9 +185,10 @@ def report(s: dict, rows: list[dict], command: str, num_envs: int, episode_s: fl
         f"| RSS at start / after the first episodes / end / peak | {s['rss_start_mib']:.0f} / {s.get('rss_first_round_mib', float('nan')):.0f} / "
         f"{s['rss_end_mib']:.0f} / {s['rss_peak_mib']:.0f} MiB |",
         "",
-        "Lost episodes are the filter's answer to faults it cannot ride out (the paper RAUKF has no process-fault response; random actions "
-        "include thresholds of 1, which flag most samples as faults and inflate R, and gamma 1): the env reports them, every evaluation counts them, none of them is an "
-        "error of the code.",
+        "Lost episodes are the filter's answer to what it cannot ride out: the filter's R is built for 300 nT while the soak's noise reaches "
+        "3000 nT, where the Q adaptation runs away (docs/algorithm.md, section 10; RAUKF-v1 no longer tells the filter the true noise, which is "
+        "why the share rose from 5.9 % in the RAUKF-v0 soak), faults up to 10x the trained sizes, and random actions that include thresholds "
+        "of 1 (most samples flagged, R inflated) and gamma 1. The env reports them, every evaluation counts them, none of them is an error of the code.",
         "",
         "## Bad input",
         "",

@@ -385,11 +385,20 @@ def pf_targets(res: BenchmarkResult) -> list[dict]:
         a = np.concatenate([vals(n, "raukf_pf", "ss_rmse_deg") for n in big])
         b = np.concatenate([vals(n, "raukf", "ss_rmse_deg") for n in big])
         r = a.mean() / b.mean()
-        add("gyro-bias steps >= 20 deg/h: mean RMSE <= 0.6 x the paper RAUKF's", bool(r <= 0.6), f"{a.mean():.4f} vs {b.mean():.4f} deg, ratio {r:.3f} ({', '.join(big)})")
+        measured = f"{a.mean():.4f} vs {b.mean():.4f} deg, ratio {r:.3f} ({', '.join(big)})"
+        add("gyro-bias steps >= 20 deg/h: mean RMSE <= 0.6 x the paper RAUKF's", bool(r <= 0.6), measured)
         d = np.concatenate([vals(n, "raukf_pf", "pf_detection_delay_s") for n in big])
         med = float(np.median(np.where(np.isnan(d), np.inf, d)))
-        add("detector median delay <= 100 s on steps >= 20 deg/h (undetected count as never)", bool(med <= 100), f"median {med:.0f} s over {d.size} runs, {int(np.isnan(d).sum())} undetected")
-    for name, metric, label in (("nominal", "ss_rmse_deg", "nominal RMSE"), ("fault", "ss_rmse_deg", "paper fault RMSE"), ("fault", "fault_window_max_deg", "paper fault, fault-window max")):
+        add(
+            "detector median delay <= 100 s on steps >= 20 deg/h (undetected count as never)",
+            bool(med <= 100),
+            f"median {med:.0f} s over {d.size} runs, {int(np.isnan(d).sum())} undetected",
+        )
+    for name, metric, label in (
+        ("nominal", "ss_rmse_deg", "nominal RMSE"),
+        ("fault", "ss_rmse_deg", "paper fault RMSE"),
+        ("fault", "fault_window_max_deg", "paper fault, fault-window max"),
+    ):
         a, b = vals(name, "raukf_pf", metric), vals(name, "raukf", metric)
         if a.size:
             r = a.mean() / b.mean()
@@ -402,7 +411,8 @@ def pf_targets(res: BenchmarkResult) -> list[dict]:
         add(
             "<= 1 false detection per 50 healthy 20000-s episodes (nominal noise; R-mismatch runs in the table above)",
             bool(per50 <= 1.0),
-            f"{n_false:.0f} in {t_healthy:,.0f} s of healthy data after {res.cfg.filter.process_fault.start_s:g} s ({', '.join(healthy)}, before the steps): {per50:.2f} per 50 episodes",
+            f"{n_false:.0f} in {t_healthy:,.0f} s of healthy data after {res.cfg.filter.process_fault.start_s:g} s "
+            f"({', '.join(healthy)}, before the steps): {per50:.2f} per 50 episodes",
         )
     return out
 
@@ -475,7 +485,11 @@ def robustness_markdown(res: BenchmarkResult) -> list[str]:
                 r0, r1 = np.mean(m["raukf"]["ss_rmse_deg"]), np.mean(m["raukf_pf"]["ss_rmse_deg"])
                 lines.append(f"| `{n}` | {int(np.isfinite(d).sum())}/{d.size} seeds | {r0:.4g} -> {r1:.4g} ({r1 / r0:.2f}) |")
         healthy = [n for n in res.scenarios if n == "nominal" or n.startswith(("r_mismatch_", "gyro_step_"))]
-        lines += ["", "| healthy data | seconds | process-fault detector: false detections per 20000 s | chi-square test: flagged samples per 20000 s |", "|---|---|---|---|"]
+        lines += [
+            "",
+            "| healthy data | seconds | process-fault detector: false detections per 20000 s | chi-square test: flagged samples per 20000 s |",
+            "|---|---|---|---|",
+        ]
         for n in healthy:
             m = res.scenarios[n].per_seed
             t_h = float(np.sum(m["raukf_pf"]["pf_healthy_s"]))
@@ -516,11 +530,7 @@ def write_results(res: BenchmarkResult, out_dir: str | None = None, figures: boo
         "claims": res.claims,
         "timings_s": res.timings_s,
         "results": {
-            scen: {
-                v: {metric: summarize(vals) for metric, vals in m.items()}
-                | {"nees_band_fraction": s.nees_band[v][0]}
-                for v, m in s.per_seed.items()
-            }
+            scen: {v: {metric: summarize(vals) for metric, vals in m.items()} | {"nees_band_fraction": s.nees_band[v][0]} for v, m in s.per_seed.items()}
             for scen, s in res.scenarios.items()
         },
     }
@@ -538,4 +548,3 @@ def write_results(res: BenchmarkResult, out_dir: str | None = None, figures: boo
 
         paths += benchmark_figures(res, out_dir)
     return paths
-

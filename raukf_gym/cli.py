@@ -1,4 +1,4 @@
-"""Command line: ``raukf-gym benchmark | simulate | check-config | train | tune | evaluate``.
+"""Command line: ``raukf-gym benchmark | simulate | check-config | train | tune | evaluate | select``.
 
 Every command checks its whole input (config files, ``--set`` overrides, policy specs, saved
 models, output directory) before it runs or writes anything. Bad input prints one line,
@@ -133,8 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
         ("train", "train an SB3 agent that sets gamma and the fault threshold online"),
         ("tune", "find the best constant gamma and threshold with Optuna"),
         ("evaluate", "paired-seed evaluation of policies over a scenario suite"),
+        ("select", "pick a run's best model again from its checkpoints, on more validation seeds"),
     ):
-        mod = _agent(name)
+        mod = _agent({"select": "select_best"}.get(name, name))
         a = sub.add_parser(name, help=help_, description=mod.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
         mod.add_arguments(a)
         a.set_defaults(func=lambda ns, mod=mod, name=name: mod.run(ns, command=f"raukf-gym {name} " + " ".join(ns.argv)))

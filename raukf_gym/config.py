@@ -35,7 +35,13 @@ class BenchScenario:
     faults: tuple[FaultConfig, ...] = param(default_factory=tuple, doc="fault list (empty = nominal)")
     group: str = param("paper", choices=BENCH_GROUPS, doc="paper: the paper's claims and figures; robustness: the robustness tables")
     label: str = param("", doc="what the scenario varies, for the tables")
-    mag_sigma_nT: float | None = param(None, lo=0.0, lo_open=True, hi=1e6, doc="[nT] true magnetometer noise; the filter's R stays filter.measurement_sigma_nT (an R mismatch); null: the base scenario's")
+    mag_sigma_nT: float | None = param(
+        None,
+        lo=0.0,
+        lo_open=True,
+        hi=1e6,
+        doc="[nT] true magnetometer noise; the filter's R stays filter.measurement_sigma_nT (an R mismatch); null: the base scenario's",
+    )
     fault_axis_per_seed: bool = param(False, doc="the faults' axis cycles x, y, z over the seeds (seed mod 3), so every axis is tested")
     metrics: MetricWindows | None = param(None, doc="metric windows of this scenario (null: benchmark.metrics)")
 
@@ -175,7 +181,9 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 def add_set_argument(parser, example: str) -> None:
     """The ``--set KEY=VALUE`` flag (repeatable, value read as YAML) of every command."""
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=f"override one value, read as YAML, e.g. --set {example} (repeatable)")
+    parser.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=f"override one value, read as YAML, e.g. --set {example} (repeatable)"
+    )
 
 
 def load_config(path: str | None = None, overrides: list[str] | None = None) -> ExperimentConfig:

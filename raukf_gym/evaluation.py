@@ -19,7 +19,6 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -95,10 +94,11 @@ def load_suite(path: str) -> SuiteConfig:
     return suite
 
 
-def scenario_env_config(suite: SuiteConfig, sc: SuiteScenario) -> EnvConfig:
-    """The training env config with this scenario's duration and randomisation; per-step
-    records on; log-error reward (the evaluation needs no reference filter)."""
-    base = env_config_from(resolve_input(suite.env_config))
+def scenario_env_config(suite: SuiteConfig, sc: SuiteScenario, base: EnvConfig | None = None) -> EnvConfig:
+    """The training env config (``base``, default the suite's ``env_config``) with this scenario's
+    duration and randomisation; per-step records on; log-error reward (the evaluation needs no
+    reference filter)."""
+    base = base or env_config_from(resolve_input(suite.env_config))
     return env_config_from(
         base,
         episode_duration_s=sc.duration_s,
@@ -106,6 +106,12 @@ def scenario_env_config(suite: SuiteConfig, sc: SuiteScenario) -> EnvConfig:
         record=True,
         reward=dataclasses.replace(base.reward, kind="log_error"),
     )
+
+
+#: EnvConfig fields a learned policy's training env must share with the suite's env: the physics,
+#: the filter and the decision timing (the action mapping is the run's own; reward and episode
+#: length do not act on the filter)
+SHARED_ENV_FIELDS = ("scenario", "filter", "decision_interval_s", "startup_hold_s", "filter_knows_mag_sigma")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -125,6 +131,8 @@ class LearnedPolicy:
 
         files = read_policy_files(run_dir, which)
         self.run_dir = run_dir
+        self.train_env = _run_env_config(run_dir)
+        self.train_seed = _run_seed(run_dir)
         self.model = load_model(files)
         vn = load_vecnormalize(files)
         self.obs_rms = None
@@ -132,10 +140,23 @@ class LearnedPolicy:
             self.obs_rms = (vn.obs_rms.mean.copy(), vn.obs_rms.var.copy(), vn.clip_obs, vn.epsilon)
         self.name = name or f"learned({os.path.basename(os.path.normpath(run_dir))})"
 
+    def adapt_env(self, env_cfg: EnvConfig) -> EnvConfig:
+        """The suite's env for this scenario with the action mapping the model was trained with
+        (its action 0 may sit elsewhere, e.g. at the best constant setting)."""
+        return env_cfg if self.train_env is None else dataclasses.replace(env_cfg, action=self.train_env.action)
+
     def check_spaces(self, env_cfg: EnvConfig, spec: str) -> None:
-        """The model must take this env's observation and give its action (else a one-line error)."""
+        """The model must take this env's observation and give its action, and have been trained
+        on the same physics, filter and decision timing (else a one-line error)."""
         from raukf_gym.envs.core import OBS_LOW
 
+        if self.train_env is not None:
+            differ = [f for f in SHARED_ENV_FIELDS if getattr(self.train_env, f) != getattr(env_cfg, f)]
+            if differ:
+                raise ConfigError(
+                    f"policy {spec!r}: trained in an env whose {', '.join(differ)} differ from the suite's env_config; evaluate it on a suite of its own env"
+                )
+            env_cfg = self.adapt_env(env_cfg)
         obs_shape = tuple(self.model.observation_space.shape or ())
         act_shape = tuple(self.model.action_space.shape or ())
         want_obs, want_act = (OBS_LOW.shape[0],), (len(env_cfg.action.learned()),)
@@ -153,6 +174,43 @@ class LearnedPolicy:
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         return self.model.predict(self.normalize(np.asarray(observation, dtype=np.float32)), state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+def _run_config(run_dir: str) -> dict:
+    import yaml
+
+    try:
+        with open(os.path.join(run_dir, "config.yaml")) as fh:
+            return yaml.safe_load(fh) or {}
+    except (OSError, yaml.YAMLError):
+        return {}
+
+
+def _run_env_config(run_dir: str) -> EnvConfig | None:
+    """The env a run was trained in (its config.yaml), or None for a run without one."""
+    env = _run_config(run_dir).get("env")
+    if not env:
+        return None
+    try:
+        return env_config_from(env)
+    except ConfigError as exc:
+        raise ConfigError(f"{run_dir}: its config.yaml holds an env this version cannot build ({exc})") from None
+
+
+def _run_seed(run_dir: str) -> int | None:
+    seed = (_run_config(run_dir).get("args") or {}).get("seed")
+    return int(seed) if seed is not None else None
+
+
+def run_dirs_of(path: str) -> list[str]:
+    """``path`` itself if it is a training run (holds config.yaml), else the runs directly inside
+    it (a multi-seed training: ``raukf-gym train --seeds``), ordered by training seed."""
+    if os.path.isfile(os.path.join(path, "config.yaml")):
+        return [path]
+    if not os.path.isdir(path):
+        return []
+    runs = [os.path.join(path, d) for d in sorted(os.listdir(path)) if os.path.isfile(os.path.join(path, d, "config.yaml"))]
+    return sorted(runs, key=lambda r: (_run_seed(r) is None, _run_seed(r) or 0, r))
 
 
 POLICY_SPECS = (
@@ -195,7 +253,16 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
             raise ConfigError(f"policy {spec!r}: needs a run directory (model:RUN_DIR or model:RUN_DIR@best)")
         if at and which != "best":
             raise ConfigError(f"policy {spec!r}: @{which} is not allowed; use model:RUN_DIR (final model) or model:RUN_DIR@best")
-        pol = LearnedPolicy(resolve_input(path), which=which or "final")
+        if not os.path.isdir(resolve_input(path)):
+            raise ConfigError(f"policy {spec!r}: model {path}: no such run directory")
+        runs = run_dirs_of(resolve_input(path))
+        if len(runs) != 1:
+            raise ConfigError(
+                f"policy {spec!r}: {path} is not a training run (no config.yaml)"
+                if not runs
+                else f"policy {spec!r}: {path} holds {len(runs)} runs; one policy is one run here (expand_specs takes sets)"
+            )
+        pol = LearnedPolicy(runs[0], which=which or "final")
         pol.check_spaces(env_cfg, spec)
         return pol
     if spec == "best_constant" or spec.startswith("best_constant:"):
@@ -325,15 +392,23 @@ def run_metrics(sc: SuiteScenario, core, recs: list[np.ndarray]) -> list[dict]:
     return rows
 
 
-def _job(args) -> list[dict]:
-    suite, sc, spec, label, seeds = args
-    return run_scenario(suite, sc, lambda env_cfg: policy_from_spec(spec, env_cfg), label, seeds)
+def scenario_job(suite: SuiteConfig, scenario: str, spec: str, label: str, seeds: list[int], train_seed: int | None = None) -> list[dict]:
+    """One (scenario, policy run) job of a campaign: small arguments in, metrics rows out."""
+    sc = next(s for s in suite.scenarios if s.name == scenario)
+    rows = run_scenario(suite, sc, lambda env_cfg: policy_from_spec(spec, env_cfg), label, seeds)
+    for r in rows:
+        r["train_seed"] = "" if train_seed is None else int(train_seed)
+    return rows
 
 
-def run_scenario(suite: SuiteConfig, sc: SuiteScenario, make_policy, label: str, seeds: Sequence[int]) -> list[dict]:
-    """One scenario for one policy (``make_policy(env_cfg)``) on ``seeds``: a metrics row per seed."""
-    env_cfg = scenario_env_config(suite, sc)
+def run_scenario(suite: SuiteConfig, sc: SuiteScenario, make_policy, label: str, seeds: Sequence[int], base: EnvConfig | None = None) -> list[dict]:
+    """One scenario for one policy (``make_policy(env_cfg)``) on ``seeds``: a metrics row per seed.
+    ``base``: the env config the scenario modifies (default the suite's); a learned policy runs
+    with its own action mapping (``adapt_env``)."""
+    env_cfg = scenario_env_config(suite, sc, base)
     policy = make_policy(env_cfg)
+    if hasattr(policy, "adapt_env"):
+        env_cfg = policy.adapt_env(env_cfg)
     faults = sc.faults
 
     def scenario_fn(rng, options):
@@ -347,34 +422,84 @@ def run_scenario(suite: SuiteConfig, sc: SuiteScenario, make_policy, label: str,
     return [{"scenario": sc.name, "policy": label, "seed": int(s), **r, "job_s": el} for s, r in zip(seeds, rows)]
 
 
-def run_campaign(suite: SuiteConfig, specs: Sequence[str], seeds: int | None = None, workers: int = 2, progress: bool = True) -> list[dict]:
-    """Every (scenario, policy) job; returns the per-run rows."""
-    from raukf_gym.progress import Progress
+@dataclass(frozen=True)
+class PolicyRun:
+    """One policy run of a campaign: the spec a job builds it from, its table label and, for a
+    learned policy trained on several seeds, which training seed this run is."""
+
+    spec: str
+    label: str
+    train_seed: int | None = None
+
+
+def expand_specs(specs: Sequence[str]) -> list[PolicyRun]:
+    """The policy runs of ``specs``: ``model:DIR`` of a multi-seed training (``train --seeds``)
+    is one policy with one run per training seed (``model:DIR/<run>[@best]`` each)."""
+    labels = policy_labels(specs)
+    out = []
+    for spec in specs:
+        if spec.startswith("model:"):
+            path, at, which = spec[6:].partition("@")
+            runs = run_dirs_of(resolve_input(path)) if path else []
+            if len(runs) > 1:
+                out += [PolicyRun(f"model:{r}{at}{which}", labels[spec], _run_seed(r)) for r in runs]
+                continue
+        out.append(PolicyRun(spec, labels[spec]))
+    return out
+
+
+def campaign_jobs(suite: SuiteConfig, specs: Sequence[str], seeds: int | None = None) -> list:
+    """Every (scenario, policy run) job of the suite, in table order."""
+    from raukf_gym.campaign import Job
 
     n = seeds or suite.seeds
     seed_list = [suite.base_seed + i for i in range(n)]
-    labels = policy_labels(specs)
-    jobs = [(suite, sc, spec, labels[spec], seed_list) for sc in suite.scenarios for spec in specs]
-    rows: list[dict] = []
+    runs = expand_specs(specs)
+    return [
+        Job(
+            f"{sc.name}/{p.label}" + (f"#{p.train_seed}" if p.train_seed is not None else ""),
+            "raukf_gym.evaluation:scenario_job",
+            {"suite": suite, "scenario": sc.name, "spec": p.spec, "label": p.label, "seeds": seed_list, "train_seed": p.train_seed},
+        )
+        for sc in suite.scenarios
+        for p in runs
+    ]
+
+
+def run_campaign(
+    suite: SuiteConfig,
+    specs: Sequence[str],
+    seeds: int | None = None,
+    workers: int = 2,
+    progress: bool = True,
+    backend: str = "local",
+    ray_address: str | None = None,
+    report: dict | None = None,
+) -> list[dict]:
+    """Every (scenario, policy) job on a backend (:mod:`raukf_gym.campaign`); returns the per-run
+    rows in job order (the same on either backend). ``report``, if given, receives the
+    campaign's summary (jobs, retried, failed)."""
+    from raukf_gym.campaign import run_campaign as run_jobs
+    from raukf_gym.progress import Progress
+
+    jobs = campaign_jobs(suite, specs, seeds)
     bar = Progress(len(jobs), "evaluate", "job", enabled=progress)
 
-    def done(r: list[dict]) -> None:
-        rows.extend(r)
-        rmse = np.mean([x["attitude_rmse_deg"] for x in r])
-        lost = sum(x["lost"] for x in r)
-        bar.update(1, f"{r[0]['scenario']} / {r[0]['policy']}: RMSE {rmse:.3g} deg" + (f", {lost} lost" if lost else ""))
+    def done(r) -> None:
+        if r.ok:
+            rmse = np.mean([x["attitude_rmse_deg"] for x in r.value])
+            lost = sum(x["lost"] for x in r.value)
+            bar.update(1, f"{r.key}: RMSE {rmse:.3g} deg" + (f", {lost} lost" if lost else "") + (" (retried)" if r.attempts > 1 else ""))
+        else:
+            bar.update(1, f"{r.key}: FAILED after {r.attempts} attempts ({r.error})")
 
-    if workers <= 1:
-        for j in jobs:
-            done(_job(j))
-    else:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            for r in ex.map(_job, jobs):
-                done(r)
-    bar.close()
-    return rows
+    try:
+        rep = run_jobs(jobs, backend, workers, ray_address, on_done=done)
+    finally:
+        bar.close()
+    if report is not None:
+        report.update(rep.summary())
+    return [row for r in rep.results if r.ok for row in r.value]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -460,49 +585,6 @@ def overall(rows: list[dict], policy: str, baseline: str, metric: str = "attitud
     return paired_test(np.array([a[k] for k in keys]), np.array([b[k] for k in keys]))
 
 
-def targets(rows: list[dict], summary: dict, learned: str = "learned") -> list[dict]:
-    """Issue targets for the learned policy, each with its measured numbers."""
-    pols = {r["policy"] for r in rows}
-    if learned not in pols or "paper" not in pols:
-        return []
-    out = []
-    o = overall(rows, learned, "paper")
-    out.append(
-        {
-            "target": "mean attitude RMSE over the suite <= 0.7 x the paper policy's (paired, p < 0.01)",
-            "passed": bool(o["ratio"] <= 0.7 and o["p"] < 0.01),
-            "measured": f"ratio {o['ratio']:.3f}, Wilcoxon p = {o['p']:.2g} over {o['n']} paired runs",
-        }
-    )
-    worst = []
-    for sc, pols_ in summary.items():
-        e = pols_.get(learned, {})
-        for m in ("attitude_rmse_deg", "fault_window_max_deg"):
-            v = e.get(m, {}).get("vs_paper")
-            if v and not np.isnan(v["ratio"]):  # an infinite ratio is the worst, not one to skip
-                worst.append((v["ratio"], sc, m))
-    worst.sort(reverse=True)
-    if worst:
-        r, sc, m = worst[0]
-        out.append(
-            {
-                "target": "no test scenario more than 5 % worse than the paper policy (RMSE or fault-window max)",
-                "passed": bool(r <= 1.05),
-                "measured": f"worst: {sc} {m} ratio {r:.3f}",
-            }
-        )
-    if "best_constant" in pols:
-        o = overall(rows, learned, "best_constant")
-        out.append(
-            {
-                "target": "at least as good as the best constant (paired mean RMSE difference <= 0)",
-                "passed": bool(o["diff"] <= 0),
-                "measured": f"mean difference {o['diff']:+.5f} deg (95% CI ±{o['diff_ci']:.5f}), ratio {o['ratio']:.3f}, Wilcoxon p = {o['p']:.2g}",
-            }
-        )
-    return out
-
-
 def _median(rows: list[dict], scenario: str, policy: str, metric: str = "attitude_rmse_deg") -> float:
     v = np.array([r[metric] for r in rows if r["scenario"] == scenario and r["policy"] == policy], float)
     return float(np.median(v)) if v.size and not np.isnan(v).any() else float("nan")
@@ -516,7 +598,7 @@ def _fmt(v: float, d: int = 4) -> str:
     return f"{v:.{d}g}"
 
 
-def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, command: str, elapsed_s: float, target_rows: list[dict]) -> str:
+def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, command: str, elapsed_s: float, target_rows: list[dict], campaign: dict | None = None) -> str:
     pols = list(dict.fromkeys(r["policy"] for r in rows))
     n = len({r["seed"] for r in rows})
     lines = [
@@ -529,6 +611,15 @@ def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, comman
         f"divergence every sample counts as {LOST_ERROR_DEG:g} deg.",
         "",
     ]
+    if campaign:
+        failed = campaign.get("failed", [])
+        lines += [
+            f"Campaign: {campaign.get('jobs')} jobs on the {campaign.get('backend')} backend ({campaign.get('workers')} workers): "
+            f"{campaign.get('completed')} completed, {campaign.get('retried')} retried, {len(failed)} failed"
+            + (" (" + "; ".join(f"{f['job']}: {f['error']}" for f in failed) + "): their rows are missing from every table" if failed else "")
+            + ".",
+            "",
+        ]
     if target_rows:
         lines += ["## Targets", "", "| learned policy | target | result | measured |", "|---|---|---|---|"]
         for t in target_rows:
@@ -622,23 +713,36 @@ def suite_table(rows: list[dict], metric: str = "attitude_rmse_deg") -> str:
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in table)
 
 
-def write_outputs(rows: list[dict], suite: SuiteConfig, out_dir: str, command: str, elapsed_s: float) -> list[str]:
+def write_outputs(rows: list[dict], suite: SuiteConfig, out_dir: str, command: str, elapsed_s: float, campaign: dict | None = None) -> list[str]:
+    """``runs.csv`` (one row per scenario, policy run and seed), ``summary.json``, ``summary.md``
+    and the figures. A policy trained on several seeds enters the paired tables as its mean over
+    training runs per episode and the across-seeds sections with its runs (:mod:`raukf_gym.across_seeds`)."""
+    from raukf_gym import across_seeds
     from raukf_gym.plots import scenario_figures
 
     os.makedirs(out_dir, exist_ok=True)
-    summary = summarize(rows)
+    flat = across_seeds.collapse_runs(rows)
+    summary = summarize(flat)
     learned = [p for p in dict.fromkeys(r["policy"] for r in rows) if p == "learned" or p.startswith("learned:")]
-    target_rows = [{"policy": label, **t} for label in learned for t in targets(rows, summary, label)]
+    acr = across_seeds.across_seeds(rows) if learned else {"policies": {}, "probability_of_improvement": []}
+    target_rows = [{"policy": label, **t} for label in learned for t in across_seeds.targets(rows, acr, label)]
     paths = []
-    cols = ["scenario", "policy", "seed", "fault_kind", *METRICS, "final_error_deg", "diverged", "lost"]
+    cols = ["scenario", "policy", "train_seed", "seed", "fault_kind", *METRICS, "final_error_deg", "diverged", "lost"]
     p = os.path.join(out_dir, "runs.csv")
-    write_csv_atomic(p, [{k: r[k] for k in cols} for r in rows], cols)
+    write_csv_atomic(p, [{k: r.get(k, "") for k in cols} for r in rows], cols)
     paths.append(p)
     p = os.path.join(out_dir, "summary.json")
-    write_json_atomic(p, {"command": command, "elapsed_s": elapsed_s, "targets": target_rows, "summary": summary})
+    write_json_atomic(p, {"command": command, "elapsed_s": elapsed_s, "campaign": campaign or {}, "targets": target_rows, "across_seeds": acr, "summary": summary})
     paths.append(p)
     p = os.path.join(out_dir, "summary.md")
-    write_text_atomic(p, summary_markdown(rows, summary, suite, command, elapsed_s, target_rows))
+    text = summary_markdown(flat, summary, suite, command, elapsed_s, target_rows, campaign)
+    extra = across_seeds.markdown(acr)
+    if extra:
+        text = text.replace("\n## Over the whole suite", "\n" + extra + "\n## Over the whole suite", 1)
+    write_text_atomic(p, text)
     paths.append(p)
-    paths += scenario_figures(rows, out_dir)
+    fig = across_seeds.poi_figure(acr, os.path.join(out_dir, "fig_probability_of_improvement.png"))
+    if fig:
+        paths.append(fig)
+    paths += scenario_figures(flat, out_dir)
     return paths

@@ -8,6 +8,7 @@ pyplot, so that importing or calling this module never switches the user's matpl
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import sys
@@ -358,31 +359,82 @@ def _float(v: Any) -> float:
         return float("nan")
 
 
+def _ratio_column(rows: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    """The validation ratio to the action-0 policy (``rmse_ratio_to_paper`` in runs before issue 11)."""
+    key = "ratio_to_reference" if rows and "ratio_to_reference" in rows[0] else "rmse_ratio_to_paper"
+    return np.array([_float(r.get(key)) for r in rows])
+
+
 def make_learning_curve_figure(rows: Sequence[Mapping[str, Any]]):
-    """Held-out RMSE ratio (and the selection score) to the paper policy against env steps, on a log axis."""
+    """Validation RMSE ratio (and the selection score) to the action-0 policy against env steps, on a log axis."""
     fig = _new_figure((7.0, 3.8), layout="constrained")
     ax = fig.add_subplot()
     x = np.array([_float(r.get("timesteps")) for r in rows])
-    ratio = np.array([_float(r.get("rmse_ratio_to_paper")) for r in rows])
-    ax.plot(x, ratio, "r.-", label="learned / paper (held-out RMSE)")
+    ratio = _ratio_column(rows)
+    ax.plot(x, ratio, "r.-", label="learned / action 0 (validation RMSE)")
     series = [ratio]
     if rows and "selection_score" in rows[0]:  # absent in older metrics.csv files
         score = np.array([_float(r.get("selection_score")) for r in rows])
-        ax.plot(x, score, "b.--", lw=0.8, label="selection score (worst of all and common fault kinds)")
+        ax.plot(x, score, "b.--", lw=0.8, label="selection score (worst of the suite and each scenario)")
         series.append(score)
+    _finish_ratio_axes(fig, ax, series)
+    return fig
+
+
+def _finish_ratio_axes(fig, ax, series) -> None:
     ax.set_yscale("log")
-    ax.axhline(1.0, color="k", lw=0.8, ls="--", label="paper policy")
+    ax.axhline(1.0, color="k", lw=0.8, ls="--", label="action-0 policy")
     vals = np.concatenate(series + [np.array([1.0])])
     vals = vals[np.isfinite(vals) & (vals > 0)]
     lo, hi = float(vals.min()), float(vals.max())
     ax.set_ylim(lo / 1.05, hi * 1.05)
     log_ticks(ax.yaxis, lo / 1.05, hi * 1.05)
     ax.set_xlabel("env steps")
-    ax.set_ylabel("RMSE ratio to the paper policy")
+    ax.set_ylabel("RMSE ratio to the action-0 policy")
     ax.grid(alpha=0.3, which="major")
     ax.grid(alpha=0.12, which="minor")
     fig.legend(loc="outside upper center", ncol=3, fontsize=8, frameon=False)  # above the axes: the curves fill the whole panel
-    return fig
+
+
+def seed_learning_curves(run_dirs: Sequence[str], png_path: str) -> str | None:
+    """Every training seed's validation curve in one figure: suite ratio (solid) and selection
+    score (dotted) to the action-0 policy, from ``selection.csv`` (``raukf-gym select``: every
+    checkpoint on more validation seeds) where the run has one, else from ``metrics.csv``; a star
+    marks the run's best model (``best.json``)."""
+    curves = []
+    for d in run_dirs:
+        for name in ("selection.csv", "metrics.csv"):
+            p = os.path.join(d, name)
+            if os.path.exists(p):
+                with open(p, newline="") as fh:
+                    rows = [r for r in csv.DictReader(fh) if r.get("candidate", "step_").startswith(("step_", "final"))]
+                if rows:
+                    rows.sort(key=lambda r: _float(r.get("timesteps")))
+                    best = None
+                    bp = os.path.join(d, "best.json")
+                    if os.path.exists(bp):
+                        with open(bp) as fh:
+                            best = json.load(fh)
+                    curves.append((os.path.basename(os.path.normpath(d)), name, rows, best))
+                    break
+    if not curves:
+        return None
+    fig = _new_figure((7.0, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    series = []
+    for i, (name, source, rows, best) in enumerate(curves):
+        x = np.array([_float(r.get("timesteps")) for r in rows])
+        ratio = _ratio_column(rows)
+        score = np.array([_float(r.get("selection_score")) for r in rows])
+        c = f"C{i % 10}"
+        ax.plot(x, ratio, ".-", color=c, label=f"{name}: suite ({source})")
+        ax.plot(x, score, ":", color=c, lw=0.9, label=f"{name}: selection score")
+        if best is not None and best.get("ratio_to_reference") is not None:
+            ax.plot([_float(best.get("timesteps"))], [_float(best.get("ratio_to_reference"))], "*", color=c, ms=11, mec="k", mew=0.5)
+        series += [ratio, score]
+    _finish_ratio_axes(fig, ax, series)
+    ax.set_title("validation suite, ratio to the action-0 policy (star: best model)", fontsize=9)
+    return save_and_close(fig, png_path, dpi=100)
 
 
 def learning_curve(metrics_csv_path: str, png_path: str) -> str | None:

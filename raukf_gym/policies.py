@@ -95,7 +95,14 @@ class ConstantPolicy(Policy):
     ):
         super().__init__(env_cfg)
         cfg = self.env_cfg
-        values = {"gamma": gamma, "chi2_threshold": chi2_threshold, "mu": mu, "pf_threshold": pf_threshold, "pf_cap_deg_h": pf_cap_deg_h, "pf_refractory_s": pf_refractory_s}
+        values = {
+            "gamma": gamma,
+            "chi2_threshold": chi2_threshold,
+            "mu": mu,
+            "pf_threshold": pf_threshold,
+            "pf_cap_deg_h": pf_cap_deg_h,
+            "pf_refractory_s": pf_refractory_s,
+        }
         centers = cfg.centers()
         learned = cfg.action.learned()
         for name, v in values.items():
@@ -139,7 +146,15 @@ class ProcessFaultPolicy(ConstantPolicy):
         self.name = "process_fault"
 
 
-REFERENCE_POLICIES = {"paper": PaperPolicy, "ukf": UKFPolicy, "q_only": QOnlyPolicy, "r_only": ROnlyPolicy, "oracle": OraclePolicy, "random": RandomPolicy, "process_fault": ProcessFaultPolicy}
+REFERENCE_POLICIES = {
+    "paper": PaperPolicy,
+    "ukf": UKFPolicy,
+    "q_only": QOnlyPolicy,
+    "r_only": ROnlyPolicy,
+    "oracle": OraclePolicy,
+    "random": RandomPolicy,
+    "process_fault": ProcessFaultPolicy,
+}
 
 
 def make_policy(name: str, env_cfg: EnvConfig | None = None, **kwargs: Any) -> Policy:

@@ -82,6 +82,24 @@ def save_policy(model, vecnorm, directory: str, which: str = "final", algo: str 
     return manifest["policies"][which]["files"]
 
 
+def copy_policy(files: LoadedFiles, directory: str, which: str) -> dict[str, str]:
+    """Install verified policy bytes (e.g. a checkpoint's) as policy ``which`` of ``directory``,
+    byte for byte; the manifest is updated last. Returns the files written with their SHA-256."""
+    model_name, vn_name = POLICY_FILES[which]
+    data = {model_name: files.model}
+    if files.vecnormalize is not None:
+        data[vn_name] = files.vecnormalize
+    for name, blob in data.items():
+        write_bytes_atomic(os.path.join(directory, name), blob)
+    stale = os.path.join(directory, vn_name)
+    if files.vecnormalize is None and os.path.exists(stale):
+        os.unlink(stale)
+    manifest = _read_manifest(directory)
+    manifest["policies"][which] = {"algo": files.algo, "normalized": files.vecnormalize is not None, "files": {n: sha256(b) for n, b in data.items()}}
+    write_json_atomic(os.path.join(directory, MANIFEST), manifest)
+    return manifest["policies"][which]["files"]
+
+
 def save_checkpoint(model, vecnorm, checkpoints_dir: str, step: int, algo: str = "ppo") -> str:
     """Write ``checkpoints_dir/step_<step>/`` as one atomic rename; returns its path."""
     os.makedirs(checkpoints_dir, exist_ok=True)

@@ -138,31 +138,6 @@ def test_paired_test_by_hand():
     assert r["diff"] == pytest.approx(0.5) and r["n"] == 3
 
 
-def _rows(policy, values, scenario="s", lost=None):
-    lost = lost or [False] * len(values)
-    return [
-        {"scenario": scenario, "policy": policy, "seed": i, "attitude_rmse_deg": v, "whole_rmse_deg": v, "fault_window_max_deg": 2 * v,
-         "reconvergence_s": 0.0, "nees_mean": 3.0, "detection_delay_s": 0.0, "false_alarm_rate": 0.01, "diverged": False, "lost": lo}
-        for i, (v, lo) in enumerate(zip(values, lost))
-    ]  # fmt: skip
-
-
-def test_targets_by_hand():
-    from raukf_gym.evaluation import summarize, targets
-
-    paper = _rows("paper", [1.0] * 10)
-    good = _rows("learned", [0.5] * 9 + [0.6])  # ratio 0.51, every pair better: p = 2 / 2^10
-    rows = paper + good + _rows("best_constant", [0.8] * 10)
-    t = {x["target"][:20]: x for x in targets(rows, summarize(rows))}
-    assert len(t) == 3 and all(x["passed"] for x in t.values())
-    assert "ratio 0.510" in t["mean attitude RMSE o"]["measured"]
-    bad = _rows("learned", [0.5] * 9 + [180.0], lost=[False] * 9 + [True])  # one lost run sinks the mean
-    rows = paper + bad
-    t = targets(rows, summarize(rows))
-    assert not t[0]["passed"] and "ratio 18.450" in t[0]["measured"]
-    assert summarize(rows)["s"]["learned"]["lost"] == 1
-
-
 def test_evaluate_claims_by_hand():
     from raukf_gym.benchmark import BenchmarkResult, ScenarioResult, evaluate_claims
     from raukf_gym.config import ExperimentConfig

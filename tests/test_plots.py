@@ -196,7 +196,7 @@ def test_learning_curve_has_readable_log_ticks(ratios):
     labels = visible_ytick_labels(ax)
     assert len(labels) >= 4, labels
     assert all("10^" not in s and "times" not in s for s in labels)  # plain numbers
-    assert any(ln.get_label() == "paper policy" and np.allclose(ln.get_ydata(), 1.0) for ln in ax.get_lines())
+    assert any(ln.get_label() == "action-0 policy" and np.allclose(ln.get_ydata(), 1.0) for ln in ax.get_lines())
 
 
 def test_learning_curve_files(tmp_path):
@@ -211,3 +211,16 @@ def test_learning_curve_files(tmp_path):
     assert plots.learning_curve(src, out) == out
     assert os.path.getsize(out) > 0
     assert no_tmp_left(tmp_path / "sub")
+
+
+def test_seed_learning_curves_draw_every_seed(tmp_path):
+    runs = []
+    for i, q in enumerate((0.9, 1.1, 0.7)):
+        d = tmp_path / f"run__{i}"
+        d.mkdir()
+        fields = ["timesteps", "ratio_to_reference", "selection_score"]
+        write_csv(d / "metrics.csv", [{"timesteps": k * 1000, "ratio_to_reference": q ** k, "selection_score": q ** k * 1.1} for k in range(4)], fields)
+        runs.append(str(d))
+    out = str(tmp_path / "curves.png")
+    assert plots.seed_learning_curves(runs + [str(tmp_path / "missing")], out) == out and os.path.getsize(out) > 0
+    assert plots.seed_learning_curves([str(tmp_path / "missing")], str(tmp_path / "none.png")) is None

@@ -56,7 +56,16 @@ def _map(a, row, p, center):
 
     n = a.size
     params = np.zeros((6, n))
-    act = np.array([[1e-4, 1.0, 1.0, 0.01, 0.0], [1.0, 1000.0, 1.0, 11.34, 0.0], [2.0, 60.0, 0.0, 15.0, 0.0], [10.0, 1000.0, 1.0, 1.0, 1.0], [5.0, 300.0, 1.0, 60.0, 0.0], [100.0, 1e4, 1.0, 1000.0, 0.0]])
+    act = np.array(
+        [
+            [1e-4, 1.0, 1.0, 0.01, 0.0],
+            [1.0, 1000.0, 1.0, 11.34, 0.0],
+            [2.0, 60.0, 0.0, 15.0, 0.0],
+            [10.0, 1000.0, 1.0, 1.0, 1.0],
+            [5.0, 300.0, 1.0, 60.0, 0.0],
+            [100.0, 1e4, 1.0, 1000.0, 0.0],
+        ]
+    )
     act[row] = [p.lo, p.hi, float(p.log), center, float(p.off_at_zero)]
     g, t, mu, pfp = np.zeros(n), np.zeros(n), np.zeros(n, np.int64), np.zeros((n, PF.N_PF_PARAM))
     assert map_actions(a[:, None].copy(), np.array([row]), act, params, np.zeros(n, np.int64), 0.0, np.zeros(6), g, t, mu, pfp, 64.0, 1.0, 25.0) == -1

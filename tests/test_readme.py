@@ -14,7 +14,7 @@ import subprocess
 import sys
 
 import pytest
-from tiny import TINY_BENCHMARK
+from tiny import TINY_BENCHMARK, tiny_suite_file
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README = os.path.join(REPO, "README.md")
@@ -31,12 +31,13 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
     if cmd == "train":
         if "--resume" in words:
             return ["--set", "total_timesteps=384"]
-        tiny = [f"env_config={env_cfg}", "n_envs=4", "total_timesteps=256", "eval_every_steps=128", "eval_seeds=2", "checkpoint_every_steps=128",
+        tiny = [f"env_config={env_cfg}", f"eval_suite={tiny_suite_file(env_cfg)}", "n_envs=4", "total_timesteps=256",
+                "eval_every_steps=128", "eval_seeds=2", "checkpoint_every_steps=128",
                 "algo_kwargs={n_steps: 32, batch_size: 64, n_epochs: 2}"]  # fmt: skip
         return [a for t in tiny for a in ("--set", t)]
     if cmd == "tune":
-        return ["--set", f"env_config={env_cfg}", "--set", "n_trials=4", "--set", "episodes=2"]
-    if cmd == "evaluate":
+        return [] if "--resume" in words else ["--set", f"env_config={env_cfg}", "--set", "n_trials=4", "--set", "episodes=2"]
+    if cmd in ("evaluate", "select"):
         return ["--seeds", "1"]
     scripts = {
         "benchmarks/perf_filter.py": ["--quick", "--filterpy-steps", "20"],
@@ -44,6 +45,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/sensitivity.py": ["--seeds", "1"],
         "benchmarks/gyro_step_tradeoff.py": ["--seeds", "1"],
         "benchmarks/soak.py": ["--quick"],
+        "benchmarks/scaling.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]

@@ -3,16 +3,40 @@
 from __future__ import annotations
 
 from raukf_gym.envs.config import EnvConfig
-from raukf_gym.envs.post import N_OBS
+from raukf_gym.envs.post import N_OBS  # noqa: F401  (re-exported for the tests)
 
 N_ACT = len(EnvConfig().action.learned())  # gamma, chi2_threshold, pf_threshold, pf_cap_deg_h, pf_refractory_s
 
 TINY_ENV = {"episode_duration_s": 1000.0, "decision_interval_s": 100.0}  # 10 env steps per episode
 
 
+def tiny_suite_file(env_cfg: str) -> str:
+    """A two-scenario validation suite of 1000-s episodes next to ``env_cfg`` (written once)."""
+    import os
+
+    import yaml
+
+    path = os.path.join(os.path.dirname(os.path.abspath(env_cfg)), "tiny_validation.yaml")
+    if not os.path.exists(path):
+        suite = {
+            "env_config": env_cfg,
+            "seeds": 2,
+            "base_seed": 1500000,
+            "scenarios": [
+                {"name": "nominal", "duration_s": 1000.0, "randomize": {"faults": {"probability": 0.0}}, "nominal": True},
+                {"name": "gyro_step", "duration_s": 1000.0, "randomize": None,
+                 "faults": [{"kind": "gyro_bias_step", "axis": "x", "t_start_s": 500.0, "duration_s": 400.0, "size": 20.0}]},
+            ],
+        }  # fmt: skip
+        with open(path + ".tmp", "w") as fh:
+            yaml.safe_dump(suite, fh)
+        os.replace(path + ".tmp", path)
+    return path
+
+
 def train_args(env_cfg: str, **kw) -> list[str]:
     base = [
-        f"env_config={env_cfg}", "n_envs=4", "total_timesteps=256", "eval_every_steps=128", "eval_seeds=2",
+        f"env_config={env_cfg}", f"eval_suite={tiny_suite_file(env_cfg)}", "n_envs=4", "total_timesteps=256", "eval_every_steps=128", "eval_seeds=2",
         "checkpoint_every_steps=128", "progress_bar=false", "name=tiny",
         "algo_kwargs={n_steps: 32, batch_size: 64, n_epochs: 2}",
     ]  # fmt: skip

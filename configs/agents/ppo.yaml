@@ -1,10 +1,13 @@
-# PPO on the natively batched RAUKF-v1 vector env (raukf-gym train --config configs/agents/ppo.yaml)
+# PPO on the natively batched RAUKF-v1 vector env (raukf-gym train --config configs/agents/ppo.yaml).
+# Action 0 is the best constant setting and the reward the episode's gain over it
+# (configs/scenarios/train_best_constant.yaml); the warm start makes the untrained policy that setting.
+# Several training seeds: raukf-gym train --config configs/agents/ppo.yaml --seeds 0 1 2 --workers 2
 name: ppo_main
 algo: ppo
-env_config: configs/scenarios/train.yaml
+env_config: configs/scenarios/train_best_constant.yaml
 n_envs: 64
-total_timesteps: 6000000      # env steps of 100 s (decision intervals); max_minutes stops it first
-max_minutes: 45.0
+total_timesteps: 2000000      # env steps of 100 s (decision intervals)
+max_minutes: 30.0             # a safety stop: the step budget ends it first on this machine
 seed: 0
 algo_kwargs:
   learning_rate: 0.0001
@@ -17,14 +20,16 @@ algo_kwargs:
   ent_coef: 0.0
   policy_kwargs:
     net_arch: [64, 64]
-    log_std_init: -1.0        # start close to action 0 = the paper setting
+    log_std_init: -1.5        # exploration std 0.22 in action units around the warm start
 lr_schedule: linear           # learning_rate decays linearly to 0 over total_timesteps
 normalize_obs: true
 normalize_reward: true
 clip_obs: 10.0
-eval_every_steps: 100000
-eval_seeds: 64                # held-out episodes of the training distribution: validation for the best-model pick
-eval_base_seed: 900000
+eval_every_steps: 200000
+warm_start: zero_action       # the untrained policy outputs exactly action 0
+eval_suite: configs/scenarios/validation.yaml   # checkpoint selection and learning curves (never the test suite)
+eval_seeds: 3                 # validation seeds per scenario
+selection_tolerance: 0.03     # best model: every validation scenario within 3 % of action 0, then the lowest suite mean
 checkpoint_every_steps: 100000
 torch_threads: 1
 progress_bar: true

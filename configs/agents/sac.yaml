@@ -21,8 +21,9 @@ normalize_obs: true
 normalize_reward: true
 clip_obs: 10.0
 eval_every_steps: 50000
-eval_seeds: 16
-eval_base_seed: 900000
+eval_suite: configs/scenarios/validation.yaml   # checkpoint selection and learning curves (never the test suite)
+eval_seeds: 3                 # validation seeds per scenario
+selection_tolerance: 0.03     # best model: every validation scenario within 3 % of action 0, then the lowest suite mean
 checkpoint_every_steps: 50000
 torch_threads: 1
 progress_bar: true

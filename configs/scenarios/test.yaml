@@ -1,9 +1,11 @@
-# Held-out test suite (format: configs/README.md). Every policy runs every scenario on the same
-# seeds (paired). The paper scenarios are fixed; the others draw per seed from a distribution
-# with faults, sizes or horizons that the training distribution (train.yaml) never produces.
+# Held-out test suite (format: configs/README.md), issue 11 onward. Run once, on final policies:
+# no development decision, checkpoint selection or hyperparameter choice uses it (those use
+# configs/scenarios/validation.yaml, the same scenarios on other seeds). Every policy runs every
+# scenario on the same seeds (paired). The paper scenarios are fixed; the others draw per seed.
+# Earlier suites (base_seed 1000000, fewer scenarios) informed development: results/README.md.
 env_config: configs/scenarios/train.yaml   # action ranges, decision interval and filter of training
 seeds: 10
-base_seed: 1000000                          # training seeds come from np_random streams of 0..N-1
+base_seed: 2000000                          # fresh: never used before issue 11's final evaluation
 scenarios:
   - name: paper_nominal
     duration_s: 40000.0
@@ -16,20 +18,30 @@ scenarios:
     faults:
       - {kind: mag_bias_step, axis: x, t_start_s: 30000.0, duration_s: 200.0, size: 20000.0}
     rmse_window_s: [10000.0, 30000.0]
-  - name: train_like_nominal                # the training distribution without faults, held-out seeds
+  - name: train_like_nominal                # the training distribution without faults
     duration_s: 20000.0
     randomize: {faults: {probability: 0.0}}
     nominal: true
-  - name: unseen_scale_factor               # fault type never trained on
+  - name: r_mismatch                        # true magnetometer noise 2-3x the filter's nominal 300 nT, no fault
     duration_s: 20000.0
-    randomize: {faults: {probability: 1.0, kinds: [mag_scale], duration_s: [200.0, 1000.0]}}
+    randomize: {mag_sigma_nT: [600.0, 900.0], faults: {probability: 0.0}}
+    nominal: true
+  - name: gyro_bias_step                    # trained sizes (1-60 deg/h), trained durations
+    duration_s: 20000.0
+    randomize: {faults: {probability: 1.0, kinds: [gyro_bias_step]}}
+  - name: gyro_bias_ramp                    # trained rates (1-60 deg/h per hour)
+    duration_s: 20000.0
+    randomize: {faults: {probability: 1.0, kinds: [gyro_bias_ramp]}}
+  - name: mag_scale_fault                   # trained sizes (scale factor error 5-50 %)
+    duration_s: 20000.0
+    randomize: {faults: {probability: 1.0, kinds: [mag_scale]}}
   - name: unseen_dropout_and_zero           # fault types never trained on
     duration_s: 20000.0
     randomize: {faults: {probability: 1.0, kinds: [mag_dropout, mag_zero], duration_s: [100.0, 600.0]}}
-  - name: large_gyro_bias_step              # 1-3x the largest trained gyro-bias step, longer
+  - name: large_gyro_bias_step              # 1-2x the largest trained gyro-bias step
     duration_s: 20000.0
-    randomize: {faults: {probability: 1.0, kinds: [gyro_bias_step], duration_s: [2000.0, 8000.0], gyro_bias_step_deg_h: [20.0, 60.0]}}
-  - name: large_bias_step                   # 2-3x the largest trained size
+    randomize: {faults: {probability: 1.0, kinds: [gyro_bias_step], gyro_bias_step_deg_h: [60.0, 120.0]}}
+  - name: large_bias_step                   # 2-3x the largest trained magnetometer-bias step
     duration_s: 20000.0
     randomize: {faults: {probability: 1.0, kinds: [mag_bias_step], bias_step_nT: [60000.0, 90000.0]}}
   - name: long_horizon                      # 4x the trained horizon, training distribution

@@ -81,5 +81,5 @@ action:
   pf_threshold: {learn: true, lo: 10.0, hi: 1000.0, log: true, center: null, off_at_zero: true}
   pf_cap_deg_h: {learn: true, lo: 5.0, hi: 300.0, log: true, center: null, off_at_zero: false}
   pf_refractory_s: {learn: true, lo: 100.0, hi: 10000.0, log: true, center: null, off_at_zero: false}
-reward: {kind: relative_log, clip: 5.0, harm_weight: 4.0, error_floor_deg: 0.001, divergence_penalty: -20.0, nees_weight: 0.0, mag_bias_weight: 0.0}
+reward: {kind: episode_gain, reference: paper, score_from_fraction: 0.25, clip: null, harm_weight: 4.0, error_floor_deg: 0.001, divergence_penalty: -20.0, nees_weight: 0.0, mag_bias_weight: 0.0}
 record: false

@@ -98,7 +98,8 @@ class ActionConfig:
         return [n for n in ACTION_NAMES if getattr(self, n).learn]
 
 
-REWARD_KINDS = ("relative_log", "relative_mse", "log_error")
+REWARD_KINDS = ("episode_gain", "relative_log", "relative_mse", "log_error")
+REWARD_REFERENCES = ("paper", "action_zero")
 
 
 @dataclass(frozen=True)
@@ -106,18 +107,47 @@ class RewardConfig:
     """Reward per decision interval (see the env docstring for the formulas)."""
 
     kind: str = param(
-        "relative_log",
+        "episode_gain",
         choices=REWARD_KINDS,
-        doc="relative_log: log10 error vs the paper policy; relative_mse: squared-error gain over it, per-episode scale; log_error: -log10 error",
+        doc="episode_gain: the return is N (1 - MSE / MSE_ref) over the scored window, monotone in the episode's RMSE; "
+        "relative_log: log10 error vs the reference; relative_mse: squared-error gain over it, running per-episode scale; log_error: -log10 error",
     )
-    clip: float = param(5.0, lo=0.0, lo_open=True, hi=100.0, doc="|reward| bound of the error term")
+    # episode_gain's reference is the setting an untrained policy starts from, so its gains are
+    # gains over that policy; the paper reference keeps the v1 rewards
+    reference: str = param(
+        "paper",
+        choices=REWARD_REFERENCES,
+        doc="the reference filter of the relative kinds: paper (the filter config's settings) or action_zero (the settings action 0 maps to: the action centres)",
+    )
+    score_from_fraction: float = param(
+        0.25,
+        lo=0.0,
+        hi=1.0,
+        hi_open=True,
+        doc="episode_gain: intervals that start at or after this fraction of the episode are scored (the evaluation's RMSE window [T/4, T))",
+    )
+    clip: float | None = param(
+        None, lo=0.0, lo_open=True, hi=1e4, doc="|reward| bound of the error term (null: 50 for episode_gain and relative_mse, 5 for the log kinds)"
+    )
     # losing to the paper settings costs more than beating them earns: the log reward alone lets
     # the large gains on healthy data pay for a worse response to a fault
-    harm_weight: float = param(4.0, lo=1.0, hi=100.0, doc="relative_log / relative_mse: factor on a negative term (agent worse than the paper policy)")
-    error_floor_deg: float = param(1e-3, lo=1e-9, hi=1.0, doc="[deg] errors below this count as this (log terms)")
-    divergence_penalty: float = param(-20.0, lo=-1e4, hi=0.0, doc="reward of a step on which the filter diverges")
+    harm_weight: float = param(4.0, lo=1.0, hi=100.0, doc="relative_log / relative_mse only: factor on a negative term (agent worse than the reference)")
+    error_floor_deg: float = param(1e-3, lo=1e-9, hi=1.0, doc="[deg] errors below this count as this (log terms; episode_gain's reference MSE floor)")
+    divergence_penalty: float = param(
+        -20.0, lo=-1e4, hi=0.0, doc="reward of a step on which the filter diverges (episode_gain: -clip for that interval and every scored interval left instead)"
+    )
     nees_weight: float = param(0.0, lo=0.0, hi=100.0, doc="weight of -|log10(NEES / 3)|")
     mag_bias_weight: float = param(0.0, lo=0.0, hi=100.0, doc="weight of -log10(1 + RMS magnetometer-bias error / 10 nT)")
+
+    @property
+    def clip_value(self) -> float:
+        if self.clip is not None:
+            return float(self.clip)
+        return 50.0 if self.kind in ("episode_gain", "relative_mse") else 5.0
+
+    @property
+    def uses_reference(self) -> bool:
+        return self.kind in ("episode_gain", "relative_log", "relative_mse")
 
 
 @dataclass(frozen=True)
@@ -152,7 +182,18 @@ class FaultDistribution:
                 raise ConfigError(f"{where}.kind_weights.{k} = {w} is out of range: allowed 0 <= weight")
         if sum(self.kind_weights.get(k, 1.0) for k in self.kinds) <= 0:
             raise ConfigError(f"{where}.kind_weights: the kinds in use all have weight 0")
-        for name in ("start_fraction", "duration_s", "gyro_duration_s", "bias_step_nT", "drift_nT_s", "noise_nT", "spike_nT", "scale", "gyro_bias_step_deg_h", "gyro_bias_ramp_deg_h_h"):
+        for name in (
+            "start_fraction",
+            "duration_s",
+            "gyro_duration_s",
+            "bias_step_nT",
+            "drift_nT_s",
+            "noise_nT",
+            "spike_nT",
+            "scale",
+            "gyro_bias_step_deg_h",
+            "gyro_bias_ramp_deg_h_h",
+        ):
             a, b = getattr(self, name)
             if a > b:
                 raise ConfigError(f"{where}.{name} = [{a}, {b}] must have lo <= hi")
@@ -177,7 +218,9 @@ class ScenarioDistribution:
     mag_bias_nT: tuple[float, ...] = param((0.0, 5000.0), lo=0.0, length=2, doc="[nT] per axis, random sign")
     # the filter's R stays filter.measurement_sigma_nT (300 nT): the true noise is 0.5-3x what the
     # filter assumes, as for a flight filter whose sensor noise is known only roughly
-    mag_sigma_nT: tuple[float, ...] = param((150.0, 900.0), lo=0.0, lo_open=True, length=2, doc="[nT] true magnetometer noise, log-uniform (the filter's R is built for filter.measurement_sigma_nT)")
+    mag_sigma_nT: tuple[float, ...] = param(
+        (150.0, 900.0), lo=0.0, lo_open=True, length=2, doc="[nT] true magnetometer noise, log-uniform (the filter's R is built for filter.measurement_sigma_nT)"
+    )
     gyro_noise_scale: tuple[float, ...] = param((0.3, 3.0), lo=0.0, lo_open=True, length=2, doc="factor on sigma_v and sigma_u, log-uniform")
     gyro_bias_deg_h: tuple[float, ...] = param((0.0, 1.0), lo=0.0, length=2, doc="[deg/h] per axis, random sign")
     tumble_rad_s: tuple[float, ...] = param((0.0, 0.003), lo=0.0, hi=1.0, length=2, doc="[rad/s] per axis on top of the base rate, random sign")
@@ -207,7 +250,9 @@ class EnvConfig:
         4000.0, lo=0.0, hi=1e6, doc="[s] decisions that start before this run the filter config's (paper) gamma, threshold and mu, whatever the action"
     )
     filter_knows_mag_sigma: bool = param(
-        False, doc="TRUTH INPUT: the filter's R uses the episode's true magnetometer noise (no flight filter knows it; off by default, the filter's R is filter.measurement_sigma_nT)"
+        False,
+        doc="TRUTH INPUT: the filter's R uses the episode's true magnetometer noise "
+        "(no flight filter knows it; off by default, the filter's R is filter.measurement_sigma_nT)",
     )
     action: ActionConfig = param(default_factory=ActionConfig)
     reward: RewardConfig = param(default_factory=RewardConfig)
@@ -221,8 +266,7 @@ class EnvConfig:
                 raise ConfigError(f"{where}.{name} = {getattr(self, name)} must be a whole number of scenario.dt_s = {dt}")
         if self.decision_interval_s > self.episode_duration_s:
             raise ConfigError(
-                f"{where}.decision_interval_s = {self.decision_interval_s} is out of range: allowed "
-                f"decision_interval_s <= episode_duration_s = {self.episode_duration_s}"
+                f"{where}.decision_interval_s = {self.decision_interval_s} is out of range: allowed decision_interval_s <= episode_duration_s = {self.episode_duration_s}"
             )
         k = self.episode_duration_s / self.decision_interval_s
         if abs(k - round(k)) > 1e-9 * max(1.0, k):
@@ -233,10 +277,7 @@ class EnvConfig:
         for name, value in self.centers().items():
             p = getattr(self.action, name)
             if p.learn and not p.off_at_zero and not p.lo < value < p.hi:
-                raise ConfigError(
-                    f"{where}.action.{name}: the filter config value {value:g} (action 0) is out of range: "
-                    f"allowed lo = {p.lo:g} < value < hi = {p.hi:g}"
-                )
+                raise ConfigError(f"{where}.action.{name}: the filter config value {value:g} (action 0) is out of range: allowed lo = {p.lo:g} < value < hi = {p.hi:g}")
         if self.action.mu.learn and self.action.mu.hi > self.filter.mu_max:
             raise ConfigError(f"{where}.action.mu.hi = {self.action.mu.hi} is out of range: allowed <= filter.mu_max = {self.filter.mu_max}")
 
@@ -250,7 +291,14 @@ class EnvConfig:
         response off (threshold inf) with the config's cap and refractory time."""
         f = self.filter
         pf = f.process_fault
-        return {"gamma": f.gamma, "chi2_threshold": f.chi2_threshold, "mu": float(f.mu), "pf_threshold": np.inf, "pf_cap_deg_h": pf.bump_cap_deg_h, "pf_refractory_s": pf.refractory_s}
+        return {
+            "gamma": f.gamma,
+            "chi2_threshold": f.chi2_threshold,
+            "mu": float(f.mu),
+            "pf_threshold": np.inf,
+            "pf_cap_deg_h": pf.bump_cap_deg_h,
+            "pf_refractory_s": pf.refractory_s,
+        }
 
     @property
     def interval_steps(self) -> int:

@@ -13,11 +13,12 @@ shells are thin and equal by construction.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 
 import numpy as np
 
-from raukf_gym.envs.config import ACTION_NAMES, EnvConfig, draw_scenario
+from raukf_gym.envs.config import ACTION_NAMES, REWARD_KINDS, EnvConfig, draw_scenario
 from raukf_gym.envs.post import I_G, I_REF_RMSE, I_RMSE, I_T, I_THR, INFO_LAYOUT, N_INFO, N_OBS, map_actions, post_step
 from raukf_gym.filter import kernel as K
 from raukf_gym.filter.batch import VARIANTS, BatchFilter
@@ -82,7 +83,7 @@ class EnvCore:
         self.cfg = cfg
         self.n = int(n)
         self.scenario_fn = scenario_fn or (lambda rng, options: draw_scenario(cfg, rng))
-        self.use_reference = cfg.reward.kind in ("relative_log", "relative_mse")
+        self.use_reference = cfg.reward.uses_reference
         self.learned = cfg.action.learned()
         self.n_samples = cfg.n_samples
         self.interval = cfg.interval_steps
@@ -144,8 +145,18 @@ class EnvCore:
         self._hist_cols = np.array([I_T, I_RMSE, I_REF_RMSE, I_G, I_THR])
         # per slot: previous nis_mean, its slow average, anomaly time [s], slow gyro-bias move, the
         # bias estimates at the start of the interval (gyro 3, magnetometer 3), and the sum and
-        # count of the paper filter's interval MSEs after the hold (relative_mse reward scale)
-        self._memory = np.zeros((self.n, 12))
+        # count of the reference filter's interval MSEs, the learner's sum and the return so far (reward scales)
+        self._memory = np.zeros((self.n, 14))
+        # the reference filters (rows n..2n-1) run the paper settings, or with reference
+        # action_zero the settings action 0 maps to (mapped like a learner's, start-up hold included)
+        self._ref_action_zero = self.use_reference and cfg.reward.reference == "action_zero"
+        self._ref_params = self._params.copy()
+        self._zero_actions = np.zeros((self.n, len(self.learned)))
+        rw = cfg.reward
+        self._reward_kind = REWARD_KINDS.index(rw.kind)
+        first_scored = int(math.ceil(rw.score_from_fraction * self.max_steps - 1e-9))  # the first env step whose interval starts in the window
+        self._score_from = float(first_scored * self.interval)
+        self._n_scored = float(self.max_steps - first_scored)
 
     # ------------------------------------------------------------------ reset
     def reset_slot(self, i: int, rng: np.random.Generator, seed: int | None, options: dict | None) -> None:
@@ -203,7 +214,39 @@ class EnvCore:
         # ranges were validated with the config: the kernel writes the settings without re-checking them
         n = self.n  # learners are filter rows 0..n-1
         bf = self.bf
-        bad = map_actions(a, self._learned_rows, self._act, self._params, bf.step, self._hold_steps, self._paper_params, bf.gamma, bf.chi2_threshold, bf.mu, bf.pf_param[:n], self._mu_max, bf.dt_s, cfg_pf_threshold(self.cfg))
+        bad = map_actions(
+            a,
+            self._learned_rows,
+            self._act,
+            self._params,
+            bf.step,
+            self._hold_steps,
+            self._paper_params,
+            bf.gamma,
+            bf.chi2_threshold,
+            bf.mu,
+            bf.pf_param[:n],
+            self._mu_max,
+            bf.dt_s,
+            cfg_pf_threshold(self.cfg),
+        )
+        if self._ref_action_zero:
+            map_actions(
+                self._zero_actions,
+                self._learned_rows,
+                self._act,
+                self._ref_params,
+                bf.step[n:],
+                self._hold_steps,
+                self._paper_params,
+                bf.gamma[n:],
+                bf.chi2_threshold[n:],
+                bf.mu[n:],
+                bf.pf_param[n:],
+                self._mu_max,
+                bf.dt_s,
+                cfg_pf_threshold(self.cfg),
+            )
         if bad >= 0:
             env, j = divmod(bad, self.action_dim)
             where = f"env {env}, " if self.n > 1 else ""
@@ -237,15 +280,52 @@ class EnvCore:
         rw = cfg.reward
         tr = self.traj
         post_step(
-            stats, self.n, have_stats, self.use_reference,
-            self.bf.P, self.bf.Q, self.bf.q_hat, self.bf.beta, self.bf.bm, self.bf.step, self.bf.diverged,
-            tr.q_BI_true, tr.gyro_bias_true_rad_s, tr.mag_bias_true_nT, tr.fault_mask, tr.mag_nT,
-            self.params["gamma"], self.params["chi2_threshold"], self.params["mu"],
-            self.params["pf_threshold"], self.params["pf_cap_deg_h"], self.params["pf_refractory_s"], self.bf.pf_state, self._act, self.log_p0, self.log_q0,
-            float(self.n_samples), self.interval, cfg.scenario.dt_s,
-            rw.clip, rw.harm_weight, rw.nees_weight, rw.mag_bias_weight, rw.divergence_penalty,
-            self._memory, self.cfg.decision_interval_s, rw.kind == "relative_mse", self._hold_steps, rw.error_floor_deg,
-            self._obs_low, self._obs_high, self._obs, self._reward, self._info,
+            stats,
+            self.n,
+            have_stats,
+            self.use_reference,
+            self.bf.P,
+            self.bf.Q,
+            self.bf.q_hat,
+            self.bf.beta,
+            self.bf.bm,
+            self.bf.step,
+            self.bf.diverged,
+            tr.q_BI_true,
+            tr.gyro_bias_true_rad_s,
+            tr.mag_bias_true_nT,
+            tr.fault_mask,
+            tr.mag_nT,
+            self.params["gamma"],
+            self.params["chi2_threshold"],
+            self.params["mu"],
+            self.params["pf_threshold"],
+            self.params["pf_cap_deg_h"],
+            self.params["pf_refractory_s"],
+            self.bf.pf_state,
+            self._act,
+            self.log_p0,
+            self.log_q0,
+            float(self.n_samples),
+            self.interval,
+            cfg.scenario.dt_s,
+            rw.clip_value,
+            rw.harm_weight,
+            rw.nees_weight,
+            rw.mag_bias_weight,
+            rw.divergence_penalty,
+            self._memory,
+            self.cfg.decision_interval_s,
+            self._reward_kind,
+            self._hold_steps,
+            rw.error_floor_deg,
+            self._score_from,
+            self._n_scored,
+            self._obs_low,
+            self._obs_high,
+            self._obs,
+            self._reward,
+            self._info,
         )
         return self._obs.astype(np.float32), self._reward.copy()
 

@@ -52,6 +52,7 @@ for _name, _w, _k in [
 N_INFO = _c
 I_T, I_ERR, I_RMSE, I_REF_RMSE, I_MB, I_GB, I_NIS, I_NEES, I_FA, I_FD, I_Q, I_G, I_THR, I_MU, I_DIV, I_PFON, I_PFD = (v[0] for v in INFO_LAYOUT.values())
 LOG10_180 = float(np.log10(180.0))
+RK_EPISODE_GAIN, RK_RELATIVE_LOG, RK_RELATIVE_MSE, RK_LOG_ERROR = 0, 1, 2, 3  # config.REWARD_KINDS order
 RAD_S_TO_DEG_H = 180.0 / np.pi * 3600.0
 DEG_H_RAD_S = 1.0 / RAD_S_TO_DEG_H
 
@@ -132,19 +133,22 @@ def post_step(
     gamma, thr, mu, pf_thr, pf_cap, pf_ref, pf_state, act, log_p0, log_q0,
     n_samples, interval, dt,
     clip, harm_w, nees_w, mb_w, div_pen,
-    memory, interval_s, mse_reward, hold_steps, err_floor,
+    memory, interval_s, reward_kind, hold_steps, err_floor, score_from, n_scored,
     obs_low, obs_high, obs, reward, info,
 ):
     """Fill ``obs (n, N_OBS)``, ``reward (n,)`` and ``info (n, N_INFO)``.
 
     ``st (n_filters, N_STATS)``: the interval statistics, learners first, references at
     ``n + i`` when ``use_ref``; ``have_stats=False`` (at reset) gives the healthy defaults.
-    ``act (3, 4)``: (lo, hi, log, center) of gamma, chi2_threshold, mu.
-    ``memory (n, 12)``: per slot the last interval's entry 0, its slow average, the anomaly time
+    ``act (6, 5)``: (lo, hi, log, center, off_at_zero) of each parameter, config.ACTION_NAMES rows.
+    ``memory (n, 14)``: per slot the last interval's entry 0, its slow average, the anomaly time
     [s], the slow gyro-bias move, the gyro and magnetometer bias estimates at the start of the
-    interval, and (``relative_mse``) the sum and count of the paper filter's interval MSEs after
-    the hold; updated here when ``have_stats`` (entry 20 is the value before this interval, the
-    other memory entries include it).
+    interval, the sum and count of the reference filter's interval MSEs (``relative_mse``: after
+    the hold; ``episode_gain``: in the scored window), and (``episode_gain``) the learner's sum
+    and the return so far; updated here when ``have_stats`` (entry 20 is the value before this
+    interval, the other memory entries include it).
+    ``reward_kind``: the index in ``config.REWARD_KINDS``; ``score_from``: the sample index from
+    which intervals are scored, ``n_scored``: how many intervals of the episode are (episode_gain).
     """
     a_slow = 1.0 - np.exp(-interval_s / NIS_SLOW_TAU_S)
     rv = np.empty(3)
@@ -196,7 +200,7 @@ def post_step(
             o[O_PF_FIRED] = st[b, K.ST_PF_FIRED]
         last = pf_state[b, PF.PS_LAST_STEP]
         o[O_PF_SINCE] = np.log10(1.0 + (k - last) * dt / 100.0) / 3.0 if last >= 0 else 2.0
-        o[O_PF_THR] = _to_action(pf_thr[b], act[3, 0], act[3, 1], act[3, 2] > 0.5, act[3, 3], True)
+        o[O_PF_THR] = _to_action(pf_thr[b], act[3, 0], act[3, 1], act[3, 2] > 0.5, act[3, 3], act[3, 4] > 0.5)
         o[O_PF_THR + 1] = _to_action(pf_cap[b], act[4, 0], act[4, 1], act[4, 2] > 0.5, act[4, 3])
         o[O_PF_THR + 2] = _to_action(pf_ref[b], act[5, 0], act[5, 1], act[5, 2] > 0.5, act[5, 3])
         o[20] = memory[b, 0]
@@ -240,7 +244,25 @@ def post_step(
         s1 = steps if steps > 1.0 else 1.0
         if have_stats:
             a_log = _mean_log_err(st, b)
-            if use_ref and mse_reward:
+            if use_ref and reward_kind == RK_EPISODE_GAIN:
+                # the return so far is c (1 - A_c / R_c) over the c scored intervals (A, R: the
+                # learner's and the reference's summed interval MSEs); each reward is its
+                # increment, so the episode's return is N (1 - MSE / MSE_ref) over the window
+                if diverged[b]:
+                    term = -clip * max(n_scored - memory[b, 11], 1.0)  # this and every scored interval left, at the bound
+                elif step[b] - interval >= score_from:
+                    memory[b, 10] += st[n + b, K.ST_ERR_SQ_SUM] / s1 if not diverged[n + b] else 180.0 * 180.0
+                    memory[b, 11] += 1.0
+                    memory[b, 12] += st[b, K.ST_ERR_SQ_SUM] / s1
+                    c = memory[b, 11]
+                    fl = c * err_floor * err_floor  # errors below the floor count as the floor
+                    ref_sum = max(memory[b, 10], fl)
+                    phi = c * (ref_sum - max(memory[b, 12], fl)) / ref_sum  # 0 exactly when the learner is the reference
+                    term = min(max(phi - memory[b, 13], -clip), clip)
+                    memory[b, 13] = phi
+                else:
+                    term = 0.0
+            elif use_ref and reward_kind == RK_RELATIVE_MSE:
                 # squared-error gain over the paper filter in units of the paper filter's mean
                 # squared error over this episode's intervals after the hold: intervals weigh in
                 # as they weigh in the episode's RMSE, the scenario's own difficulty cancels
@@ -257,16 +279,19 @@ def post_step(
                 term = r_log - a_log
             else:
                 term = -a_log
-            if use_ref and term < 0.0:
-                term *= harm_w  # losing to the paper policy
-            term = min(max(term, -clip), clip)
+            if use_ref and reward_kind != RK_EPISODE_GAIN:
+                if term < 0.0:
+                    term *= harm_w  # losing to the reference
+                term = min(max(term, -clip), clip)
+            elif not use_ref:
+                term = min(max(term, -clip), clip)
             if nees_w > 0:
                 nees = st[b, K.ST_NEES_SUM] / s1
                 term -= nees_w * min(abs(np.log10(max(nees, 1e-6) / 3.0)), 6.0)
             if mb_w > 0:
                 mbe = np.sqrt(st[b, K.ST_MB_ERR_SQ_SUM] / s1)
                 term -= mb_w * min(np.log10(1.0 + mbe / 10.0), 6.0)
-            if diverged[b] or not np.isfinite(term):
+            if (diverged[b] and reward_kind != RK_EPISODE_GAIN) or not np.isfinite(term):
                 term = div_pen
             reward[b] = term
         else:

@@ -91,10 +91,25 @@ class ProcessFaultConfig:
     bump_cap_deg_h: float = param(60.0, lo=0.0, lo_open=True, hi=1e5, doc="[deg/h] largest bump sigma")
     refractory_s: float = param(1000.0, lo=0.0, hi=1e7, doc="[s] no detection this long after the last")
     horizons_s: tuple[float, ...] = param((30.0, 100.0, 300.0), lo=1.0, length=3, doc="[s] the three exponential windows of z and zp")
-    detect_from_horizon: int = param(1, lo=0, hi=2, doc="the first of the three horizons whose z may declare a process fault: a measurement step shows at once on the shortest, a gyro-bias step builds up on all")
-    min_rise_s: float = param(20.0, lo=0.0, hi=1e5, doc="[s] a rise of z from the arming level to the threshold faster than this indicates a measurement fault, not a gyro-bias change")
-    suspect_lockout_s: float = param(1000.0, lo=0.0, hi=1e7, doc="[s] lockout after a fast rise; a process fault is declared on the next detection if no magnitude evidence came meanwhile")
-    isolation_margin: float = param(0.0, lo=-1e9, hi=1e9, doc="a detection needs z - zb above this, zb the same window's statistic for a constant magnetometer bias: the attitude model must explain the innovations better")
+    detect_from_horizon: int = param(
+        1,
+        lo=0,
+        hi=2,
+        doc="the first of the three horizons whose z may declare a process fault: a measurement step shows at once on the shortest, a gyro-bias step builds up on all",
+    )
+    min_rise_s: float = param(
+        20.0, lo=0.0, hi=1e5, doc="[s] a rise of z from the arming level to the threshold faster than this indicates a measurement fault, not a gyro-bias change"
+    )
+    suspect_lockout_s: float = param(
+        1000.0, lo=0.0, hi=1e7, doc="[s] lockout after a fast rise; a process fault is declared on the next detection if no magnitude evidence came meanwhile"
+    )
+    isolation_margin: float = param(
+        0.0,
+        lo=-1e9,
+        hi=1e9,
+        doc="a detection needs z - zb above this, zb the same window's statistic for a constant magnetometer bias: "
+        "the attitude model must explain the innovations better",
+    )
     isolation_zp: float = param(4.0, lo=0.0, hi=1e9, doc="the isolation margin applies where the magnitude residual's window statistic zp exceeds this (2 sigma)")
     isolation_long: bool = param(False, doc="compare the attitude and measurement-bias models on the longest window rather than the detecting one")
     arm_fraction: float = param(0.25, lo=0.0, hi=1.0, doc="arming level of the rise-time test, as a fraction of the threshold")

@@ -549,7 +549,11 @@ def run_batch(
                 pf_measurement_terms(f0, f1, f2, SinvN, e, J6, hv)
                 fn = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
                 ux, uy, uz = f0 / fn, f1 / fn, f2 / fn
-                uSu = ux * (S[0, 0] * ux + S[0, 1] * uy + S[0, 2] * uz) + uy * (S[1, 0] * ux + S[1, 1] * uy + S[1, 2] * uz) + uz * (S[2, 0] * ux + S[2, 1] * uy + S[2, 2] * uz)
+                uSu = (
+                    ux * (S[0, 0] * ux + S[0, 1] * uy + S[0, 2] * uz)
+                    + uy * (S[1, 0] * ux + S[1, 1] * uy + S[1, 2] * uz)
+                    + uz * (S[2, 0] * ux + S[2, 1] * uy + S[2, 2] * uz)
+                )
                 m0 = y0 - bm[b, 0]
                 m1 = y1 - bm[b, 1]
                 m2 = y2 - bm[b, 2]
@@ -617,14 +621,7 @@ def run_batch(
                     dx[i] = K[i, 0] * e[0] + K[i, 1] * e[1] + K[i, 2] * e[2]
                 for i in range(n):
                     for j in range(i + 1):
-                        v = 0.5 * (
-                            Pxy[i, 0] * K[j, 0]
-                            + Pxy[i, 1] * K[j, 1]
-                            + Pxy[i, 2] * K[j, 2]
-                            + Pxy[j, 0] * K[i, 0]
-                            + Pxy[j, 1] * K[i, 1]
-                            + Pxy[j, 2] * K[i, 2]
-                        )
+                        v = 0.5 * (Pxy[i, 0] * K[j, 0] + Pxy[i, 1] * K[j, 1] + Pxy[i, 2] * K[j, 2] + Pxy[j, 0] * K[i, 0] + Pxy[j, 1] * K[i, 1] + Pxy[j, 2] * K[i, 2])
                         Pp[i, j] = Pm[i, j] - v
                         Pp[j, i] = Pp[i, j]
                 for i in range(n):

@@ -160,7 +160,7 @@ def pf_measurement_terms(b0, b1, b2, Sinv, e, J6, h):
     h[1] = se2 * b0 - se0 * b2
     h[2] = se0 * b1 - se1 * b0
     # A = S^-1 [b x]: column j = S^-1 (b x e_j); b x e_x = (0, b2, -b1), b x e_y = (-b2, 0, b0), b x e_z = (b1, -b0, 0)
-    a00 = Sinv[0, 1] * b2 - Sinv[0, 2] * b1
+    # A[0, 0] is not needed: J is symmetric and only its upper triangle is kept
     a10 = Sinv[1, 1] * b2 - Sinv[1, 2] * b1
     a20 = Sinv[2, 1] * b2 - Sinv[2, 2] * b1
     a01 = -Sinv[0, 0] * b2 + Sinv[0, 2] * b0

@@ -23,7 +23,10 @@ def test_training_writes_a_complete_run(trained_run):
     meta = json.load(open(os.path.join(trained_run, "run.json")))
     assert meta["timesteps"] >= 256 and meta["algo"] == "ppo"
     rows = list(csv.DictReader(open(os.path.join(trained_run, "metrics.csv"))))
-    assert len(rows) >= 2 and all(float(r["paper_rmse_deg"]) > 0 for r in rows)
+    assert len(rows) >= 2 and all(float(r["reference_rmse_deg"]) > 0 for r in rows)
+    assert {"rmse_nominal", "rmse_gyro_step"} <= set(rows[0])  # every validation scenario, every evaluation
+    # the warm start: the untrained policy is the action-0 policy, exactly
+    assert int(rows[0]["timesteps"]) <= 4 and float(rows[0]["ratio_to_reference"]) == 1.0 and float(rows[0]["selection_score"]) == 1.0
     cfg = yaml.safe_load(open(os.path.join(trained_run, "config.yaml")))
     assert cfg["args"]["n_envs"] == 4 and cfg["env"]["episode_duration_s"] == 1000.0
 
@@ -126,7 +129,8 @@ def test_evaluation_of_a_tiny_suite_writes_all_its_files(tmp_path, tiny_suite, t
     assert all(float(r["fault_window_max_deg"]) > 0 for r in fault_rows)
     summary = json.load(open(out / "summary.json"))
     assert "vs_paper" in summary["summary"]["fault"]["learned"]["attitude_rmse_deg"]
-    assert len(summary["targets"]) == 3 and {t["policy"] for t in summary["targets"]} == {"learned"}
+    assert len(summary["targets"]) == 4 and {t["policy"] for t in summary["targets"]} == {"learned"}
+    assert summary["across_seeds"]["policies"]["learned"]["n_runs"] == 1
     md = (out / "summary.md").read_text()
     assert "Ratio to the oracle UKF" in md and "| nominal |" in md
 
@@ -175,15 +179,18 @@ def test_unknown_policy_fails_before_any_episode(tmp_path, tiny_suite, capsys):
     assert not (tmp_path / "e").exists()
 
 
-def test_selection_score_takes_the_worst_common_fault_kind():
-    paper = np.array([1.0] * 10 + [1.0] * 8 + [1.0] * 2)
-    kinds = ["none"] * 10 + ["gyro_bias_step"] * 8 + ["mag_stuck"] * 2
-    learned = np.array([0.2] * 10 + [1.5] * 8 + [3.0] * 2)  # mag_stuck: too few episodes to count alone
-    score, overall, group = train_mod.selection_score(learned, paper, kinds)
-    assert overall == pytest.approx(learned.mean())
-    assert (score, group) == (pytest.approx(1.5), "gyro_bias_step")
-    score, overall, group = train_mod.selection_score(paper * 0.5, paper, kinds)
+def test_selection_score_takes_the_worst_validation_scenario():
+    ref = {"a": np.ones(4), "b": np.ones(4), "c": np.full(4, 2.0)}
+    learned = {"a": np.full(4, 0.2), "b": np.full(4, 1.5), "c": np.full(4, 1.0)}
+    score, overall, group = train_mod.selection_score(learned, ref)
+    assert overall == pytest.approx(2.7 / 4.0)  # suite means: 0.675 / 1.0
+    assert (score, group) == (pytest.approx(1.5), "b")
+    score, overall, group = train_mod.selection_score({k: v * 0.5 for k, v in ref.items()}, ref)
     assert (score, group) == (pytest.approx(0.5), "all")
+    # within the tolerance on every scenario: the suite ratio decides
+    near = {"a": np.full(4, 0.5), "b": np.full(4, 1.02), "c": np.full(4, 2.0)}
+    assert train_mod.selection_score(near, ref, tolerance=0.03) == (pytest.approx(3.52 / 4.0), pytest.approx(3.52 / 4.0), "all")
+    assert train_mod.selection_score(near, ref, tolerance=0.01) == (pytest.approx(1.02), pytest.approx(3.52 / 4.0), "b")
 
 
 @pytest.mark.parametrize("hold_s, pf", [(0.0, False), (250.0, False), (2000.0, False), (250.0, True)])

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from tiny import N_ACT, N_OBS, as_set, train_args
+from tiny import N_OBS, as_set, train_args
 
 from raukf_gym.cli import main as cli_main
 from raukf_gym.evaluation import LearnedPolicy

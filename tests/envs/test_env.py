@@ -9,6 +9,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from tiny import N_ACT, N_OBS
 
 import raukf_gym  # noqa: F401  (registers the envs)
 from raukf_gym.benchmark import run_benchmark
@@ -18,7 +19,6 @@ from raukf_gym.envs.raukf_env import RAUKFEnv
 from raukf_gym.envs.vector_env import RAUKFVectorEnv
 from raukf_gym.metrics import episode_metrics
 from raukf_gym.validation import ConfigError
-from tiny import N_ACT, N_OBS
 
 SHORT = dict(episode_duration_s=600.0, decision_interval_s=50.0, startup_hold_s=0.0)  # 12 env steps per episode, actions from the first
 
@@ -144,7 +144,9 @@ def test_paper_policy_on_paper_env_reproduces_the_benchmark_exactly(fault):
     assert all(r == 0.0 for r in rewards)  # the learner is the reference filter
     core = env.unwrapped.core
     rec = env.unwrapped.episode_records()
-    m = episode_metrics(rec[None], scen.t_s, cfg.benchmark.metrics, scen.fault_windows, core.bf.counters[:1], core.bf.diverged[:1], pf_start_s=cfg.filter.process_fault.start_s)
+    m = episode_metrics(
+        rec[None], scen.t_s, cfg.benchmark.metrics, scen.fault_windows, core.bf.counters[:1], core.bf.diverged[:1], pf_start_s=cfg.filter.process_fault.start_s
+    )
     for key, ref in scen.per_seed["raukf"].items():
         np.testing.assert_array_equal(m[key], ref, err_msg=key)
 
@@ -224,11 +226,17 @@ def test_reward_bounded_and_divergence_terminates_with_penalty():
     rng = np.random.default_rng(1)
     for _ in range(5):
         _, r, term, _, _ = env.step(rng.uniform(-1, 1, N_ACT).astype(np.float32))
-        assert np.isfinite(r) and abs(r) <= env.cfg.reward.clip
+        assert np.isfinite(r) and abs(r) <= env.cfg.reward.clip_value
     env.core.bf.P[0] = -np.eye(9)  # force a numerical failure of the learner only
     obs, r, term, trunc, info = env.step(np.zeros(N_ACT, np.float32))
     assert term and not trunc and info["diverged"]
-    assert r == env.cfg.reward.divergence_penalty
+    # episode_gain: -clip for this interval and every scored interval left (12 steps, scored from step 3)
+    assert env.cfg.reward.kind == "episode_gain" and r == -50.0 * (9 - 2)
+    env = RAUKFEnv(reward={"kind": "relative_log"}, **SHORT)
+    env.reset(seed=1)
+    env.core.bf.P[0] = -np.eye(9)
+    obs, r, term, trunc, info = env.step(np.zeros(N_ACT, np.float32))
+    assert term and r == env.cfg.reward.divergence_penalty
     assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.zeros(N_ACT, np.float32))
@@ -239,7 +247,7 @@ def test_harm_weight_scales_only_losses_to_the_paper_policy():
     sequences = [rng.uniform(-1, 1, (6, N_ACT)), np.full((6, N_ACT), -0.5)]  # here: beats the paper, loses to it
     rewards = {}
     for w in (1.0, 4.0):
-        env = RAUKFEnv(reward={"harm_weight": w, "clip": 100.0}, **SHORT)
+        env = RAUKFEnv(reward={"kind": "relative_log", "harm_weight": w, "clip": 100.0}, **SHORT)
         r = []
         for actions in sequences:
             env.reset(seed=4)
@@ -424,3 +432,82 @@ def test_process_fault_entries_of_the_observation():
     assert obs[names.index("pf_threshold")] == pytest.approx(0.5, abs=1e-6)
     for n in ("pf_z_30", "pf_z_100", "pf_z_300", "mag_residual_rms"):
         assert np.isfinite(obs[names.index(n)])
+
+
+def _episode(env, actions, seed):
+    """Return and per-step (agent, reference) interval MSEs of one episode with fixed actions."""
+    env.reset(seed=seed)
+    ret, mse, done = 0.0, [], False
+    while not done:
+        _, r, term, trunc, info = env.step(np.asarray(actions, np.float32))
+        ret += r
+        mse.append((info["attitude_rmse_deg"] ** 2, info["reference_attitude_rmse_deg"] ** 2))
+        done = term or trunc
+    return ret, np.array(mse)
+
+
+def test_episode_gain_return_is_n_times_one_minus_the_mse_ratio_over_the_window():
+    """The default reward: the return is N (1 - MSE / MSE_ref) over the intervals from T/4, by hand
+    from the infos, so it is monotone in the episode's RMSE over the evaluation's window."""
+    env = RAUKFEnv(episode_duration_s=2000.0, decision_interval_s=100.0, startup_hold_s=0.0)
+    assert env.cfg.reward.kind == "episode_gain" and env.cfg.reward.reference == "paper"
+    results = []
+    for actions in ([0.0] * N_ACT, [0.3, -0.4, 0.8, 0.0, 0.0], [-0.5, 0.5, 0.0, 0.0, 0.0], [0.6, -0.9, 0.0, 0.0, 0.0]):
+        ret, mse = _episode(env, actions, seed=3)
+        window = mse[5:]  # 20 steps; scored from step 5 (T/4)
+        expected = len(window) * (1.0 - window[:, 0].mean() / window[:, 1].mean())
+        np.testing.assert_allclose(ret, expected, rtol=1e-9, atol=1e-9)
+        results.append((ret, np.sqrt(window[:, 0].mean())))
+    assert results[0][0] == 0.0  # the paper action is the reference
+    returns, rmse = np.array(results).T
+    assert len(set(np.round(rmse, 6))) == 4 and list(np.argsort(-returns)) == list(np.argsort(rmse))  # higher return <=> lower RMSE
+
+
+def test_train_best_constant_yaml_centres_action_zero_on_the_tuned_setting():
+    import dataclasses
+    import json
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+
+    root = os.path.join(os.path.dirname(__file__), "..", "..")
+    cfg = env_config_from(os.path.join(root, "configs", "scenarios", "train_best_constant.yaml"))
+    best = json.load(open(os.path.join(root, "results", "tuning", "best_constant.json")))["values"]
+    centers = cfg.centers()
+    assert {k: centers[k] for k in best} == best  # exactly the shipped tuning result
+    assert cfg.reward.reference == "action_zero" and cfg.reward.kind == "episode_gain"
+    assert dataclasses.replace(cfg, action=EnvConfig().action, reward=EnvConfig().reward) == EnvConfig()
+
+
+def test_action_zero_reference_is_the_constant_policy_at_the_centres():
+    """With reference action_zero, action 0 earns exactly 0 and runs what a ConstantPolicy at the
+    centres runs on the paper-centred env (the reference filter is that policy's filter)."""
+    from raukf_gym.envs.config import ActionConfig, ActionParam
+
+    values = {"gamma": 0.03, "chi2_threshold": 2.5, "pf_threshold": 20.0, "pf_cap_deg_h": 50.0, "pf_refractory_s": 700.0}
+    base = EnvConfig().action
+    centred = ActionConfig(
+        gamma=dataclasses_replace(base.gamma, center=values["gamma"]),
+        chi2_threshold=dataclasses_replace(base.chi2_threshold, center=values["chi2_threshold"]),
+        mu=base.mu,
+        pf_threshold=ActionParam(True, 10.0, 1000.0, True, values["pf_threshold"], False),
+        pf_cap_deg_h=dataclasses_replace(base.pf_cap_deg_h, center=values["pf_cap_deg_h"]),
+        pf_refractory_s=dataclasses_replace(base.pf_refractory_s, center=values["pf_refractory_s"]),
+    )
+    kw = dict(episode_duration_s=3000.0, decision_interval_s=100.0, startup_hold_s=500.0)
+    env = RAUKFEnv(action=centred, reward={"reference": "action_zero"}, **kw)
+    ret, mse = _episode(env, [0.0] * N_ACT, seed=11)
+    assert ret == 0.0 and np.array_equal(mse[:, 0], mse[:, 1])
+    paper = RAUKFEnv(**kw)  # paper-centred: the same settings as actions
+    a = [float(getattr(paper.cfg.action, k).to_action(v, paper.cfg.centers()[k])) for k, v in values.items()]
+    _, mse_paper_env = _episode(paper, a, seed=11)
+    # the settings round-trip through the action mapping (1e-16 relative), which the filter amplifies
+    np.testing.assert_allclose(mse_paper_env[:, 0], mse[:, 0], rtol=1e-6)
+    moved, _ = _episode(env, [0.4, -0.3, 0.2, 0.0, 0.1], seed=11)
+    assert moved != 0.0
+
+
+def dataclasses_replace(obj, **kw):
+    import dataclasses
+
+    return dataclasses.replace(obj, **kw)

@@ -31,7 +31,20 @@ def test_statistics_detector_and_bump_match_a_numpy_reference(variant):
     traj = generate_batch(sc, [5])
     bf = BatchFilter(1, cfg, sc.dt_s)
     bf.reset([0], traj.q_BI_est0, variant)
-    ref = ReferenceRAUKF(traj.q_BI_est0[0], cfg.initial_P(), bf.Q[0].copy(), cfg.R(), cfg.sigma_point_lambda, sc.dt_s, True, True, cfg.gamma, cfg.chi2_threshold, cfg.mu, tuple(cfg.q_floor.array()))
+    ref = ReferenceRAUKF(
+        traj.q_BI_est0[0],
+        cfg.initial_P(),
+        bf.Q[0].copy(),
+        cfg.R(),
+        cfg.sigma_point_lambda,
+        sc.dt_s,
+        True,
+        True,
+        cfg.gamma,
+        cfg.chi2_threshold,
+        cfg.mu,
+        tuple(cfg.q_floor.array()),
+    )
     iso = ReferenceFaultIsolation(pfc, sc.dt_s, on=variant == "raukf_pf")
     fired = bumps = 0
     worst = {"z": 0.0, "r": 0.0, "P": 0.0}

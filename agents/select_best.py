@@ -1,0 +1,162 @@
+"""Pick a run's best model again, on the validation suite, from the checkpoints it saved.
+
+    raukf-gym select RUN_DIR [--seeds N] [--tolerance T] [--suite FILE] [--workers N]
+
+``RUN_DIR`` is one training run or a multi-seed training directory (``raukf-gym train --seeds``:
+every run in it). Training picks its best model with ``eval_seeds`` validation episodes per
+scenario (3 by default, to keep training fast); this scores every candidate of the run on
+``--seeds`` of them (default 10), with the same rule (:func:`raukf_gym.agents.train.selection_score`
+against the run's action-0 policy): each verified checkpoint in ``checkpoints/``, the final model
+and the current best model. With the warm start, the first best model is the untrained policy, so
+it stays a candidate and scores 1. The run's ``best_model.zip``, ``best_vecnormalize.pkl`` and
+``best.json`` become the winner (the winner's verified files copied byte for byte, each atomically, the manifest updated last), and
+``selection.csv`` records every candidate's score and per-scenario RMSE; for a multi-seed
+directory, its ``learning_curves.png`` is redrawn from them. The suite is the run's
+``eval_suite`` (the validation suite) unless ``--suite`` names another; the test suite is never
+the right one. Only the named run directories are written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+from raukf_gym.config import ConfigError
+
+
+def _candidates(run_dir: str) -> list[tuple[str, str, str]]:
+    """(label, directory, which) of every policy of the run that verifies against its manifest."""
+    from raukf_gym.policy_io import checkpoint_dirs, read_policy_files
+
+    out = []
+    for step, path in sorted(checkpoint_dirs(os.path.join(run_dir, "checkpoints"))):
+        try:
+            read_policy_files(path, "final")
+        except ConfigError:
+            continue  # a checkpoint that does not verify is no candidate
+        out.append((f"step_{step}", path, "final"))
+    for which in ("final", "best"):
+        try:
+            read_policy_files(run_dir, which)
+        except ConfigError:
+            continue
+        out.append((which, run_dir, which))
+    return out
+
+
+def select_run(run_dir: str, seeds: int, tolerance: float | None, suite_path: str | None, command: str) -> dict:
+    """Score every candidate of one run and make the winner its best model; returns best.json's row."""
+    import yaml
+    from raukf_gym.agents.train import NormalizedModel, selection_score, validation_rmse, write_metrics
+
+    from raukf_gym.atomic import write_json_atomic
+    from raukf_gym.evaluation import _run_env_config, load_suite
+    from raukf_gym.paths import resolve_input
+    from raukf_gym.policies import PaperPolicy
+    from raukf_gym.policy_io import copy_policy, load_model, load_vecnormalize, read_policy_files
+
+    with open(os.path.join(run_dir, "config.yaml")) as fh:
+        run_args = yaml.safe_load(fh)["args"]
+    env_cfg = _run_env_config(run_dir)
+    suite = load_suite(resolve_input(suite_path or run_args.get("eval_suite", "configs/scenarios/validation.yaml")))
+    tol = float(run_args.get("selection_tolerance", 0.0) if tolerance is None else tolerance)
+    ref = validation_rmse(suite, env_cfg, PaperPolicy(env_cfg), seeds)
+    rows, best = [], None
+    for label, directory, which in _candidates(run_dir):
+        files = read_policy_files(directory, which)
+        model, vn = load_model(files), load_vecnormalize(files)
+        rmse = validation_rmse(suite, env_cfg, NormalizedModel(model, vn), seeds)
+        score, ratio, group = selection_score(rmse, ref, tol)
+        row = {
+            "candidate": label,
+            "timesteps": int(model.num_timesteps),
+            "validation_rmse_deg": float(np.mean(np.concatenate(list(rmse.values())))),
+            "reference_rmse_deg": float(np.mean(np.concatenate(list(ref.values())))),
+            "ratio_to_reference": ratio,
+            "selection_score": score,
+            "score_group": group,
+            **{f"rmse_{sc}": float(np.mean(v)) for sc, v in rmse.items()},
+        }
+        rows.append(row)
+        if best is None or score < best[0]:  # ties keep the earlier (fewer steps) candidate
+            best = (score, row, files)
+    if best is None:
+        raise ConfigError(f"{run_dir}: no checkpoint or model verifies against its manifest; nothing to select from")
+    write_metrics(os.path.join(run_dir, "selection.csv"), rows)
+    score, row, files = best
+    copy_policy(files, run_dir, "best")
+    out = {**row, "selected_by": command, "eval_seeds": seeds, "selection_tolerance": tol, "suite": suite_path or run_args.get("eval_suite")}
+    write_json_atomic(os.path.join(run_dir, "best.json"), out)
+    return out
+
+
+def select_job(run_dir: str, seeds: int, tolerance: float | None, suite_path: str | None, command: str) -> dict:
+    """One run as a campaign job."""
+    row = select_run(run_dir, seeds, tolerance, suite_path, command)
+    keys = {"candidate": "candidate", "timesteps": "timesteps", "selection_score": "selection_score", "ratio": "ratio_to_reference"}
+    return {"run_dir": run_dir, **{k: row[v] for k, v in keys.items()}}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from raukf_gym.campaign import add_backend_arguments
+
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a training run, or a multi-seed training directory (every run in it)")
+    p.add_argument("--seeds", type=int, default=10, help="validation seeds per scenario (the suite's first ones; default %(default)s)")
+    p.add_argument("--tolerance", type=float, default=None, help="selection tolerance (default: the run's selection_tolerance)")
+    p.add_argument("--suite", default=None, metavar="FILE", help="the suite to select on (default: the run's eval_suite, the validation suite)")
+    p.add_argument("--quiet", action="store_true", help="no per-run lines")
+    add_backend_arguments(p, workers_default=1, workers_help="runs scored at the same time (one job per run)")
+
+
+def run(ns: argparse.Namespace, command: str) -> int:
+    from raukf_gym.campaign import Job, check_backend_arguments, run_campaign
+    from raukf_gym.evaluation import load_suite, run_dirs_of
+    from raukf_gym.paths import resolve_input
+
+    runs = run_dirs_of(ns.run_dir)
+    if not runs:
+        raise ConfigError(f"RUN_DIR {ns.run_dir}: not a training run (no config.yaml) nor a directory of runs")
+    if not 1 <= ns.seeds <= 10000:
+        raise ConfigError(f"--seeds {ns.seeds} is out of range: allowed 1 <= seeds <= 10000")
+    if ns.tolerance is not None and not 0.0 <= ns.tolerance <= 10.0:
+        raise ConfigError(f"--tolerance {ns.tolerance} is out of range: allowed 0 <= tolerance <= 10")
+    check_backend_arguments(ns)
+    if ns.suite is not None:
+        load_suite(resolve_input(ns.suite))  # a bad suite fails here, before any run is touched
+    for r in runs:
+        if not _candidates(r):
+            raise ConfigError(f"{r}: no checkpoint or model verifies against its manifest; nothing to select from")
+    t0 = time.time()
+    job_kwargs = {"seeds": ns.seeds, "tolerance": ns.tolerance, "suite_path": ns.suite, "command": command}
+    jobs = [Job(os.path.basename(r), "raukf_gym.agents.select_best:select_job", {"run_dir": r, **job_kwargs}) for r in runs]
+
+    def done(res) -> None:
+        if not ns.quiet or not res.ok:
+            v = res.value or {}
+            print(
+                f"[select] {res.key}: "
+                + (f"{v['candidate']} (step {v['timesteps']}), score {v['selection_score']:.3f}, suite ratio {v['ratio']:.3f}" if res.ok else f"FAILED: {res.error}"),
+                flush=True,
+            )
+
+    rep = run_campaign(jobs, ns.backend, ns.workers, ns.ray_address, on_done=done)
+    if runs != [ns.run_dir]:  # a multi-seed training: its learning curves, now from selection.csv
+        from raukf_gym.plots import seed_learning_curves
+
+        seed_learning_curves(runs, os.path.join(ns.run_dir, "learning_curves.png"))
+    print(f"select: {rep.line()} in {time.time() - t0:.0f} s")
+    return 1 if rep.failed else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from raukf_gym.cli import main as cli_main
+
+    return cli_main(["select", *(sys.argv[1:] if argv is None else argv)])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,72 @@
+"""raukf-gym select: every verified candidate scored on the validation suite with the training
+rule, the winner becomes the run's best model, only the named runs are written."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+from tiny import as_set, train_args
+
+from raukf_gym.cli import main as cli_main
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory, tiny_env_config):
+    """A multi-seed training of two tiny runs, checkpoints every 128 steps."""
+    parent = tmp_path_factory.mktemp("sel") / "multi"
+    assert cli_main(["train", "--quiet", *as_set(train_args(tiny_env_config)), "--seeds", "0", "1", "--workers", "1", "--out", str(parent)]) == 0
+    return parent
+
+
+def test_select_scores_every_candidate_and_installs_the_winner(two_runs, tmp_path):
+    parent = tmp_path / "copy"
+    shutil.copytree(two_runs, parent)
+    (parent / "learning_curves.png").unlink()  # written by train --seeds; select redraws it
+    run0 = parent / "tiny__0"
+    n_ckpt = len([d for d in os.listdir(run0 / "checkpoints") if d.startswith("step_")])
+    trained_best = {r: json.load(open(parent / r / "best.json")) for r in ("tiny__0", "tiny__1")}
+    # the training's own seeds (eval_seeds 2) and tolerance: select must reproduce its scores
+    assert cli_main(["select", str(parent), "--seeds", "2", "--quiet"]) == 0
+    for run in ("tiny__0", "tiny__1"):
+        rows = list(csv.DictReader(open(parent / run / "selection.csv")))
+        assert [r["candidate"] for r in rows][-2:] == ["final", "best"]
+        assert len(rows) == (n_ckpt if run == "tiny__0" else len(rows) - 2) + 2
+        scores = np.array([float(r["selection_score"]) for r in rows])
+        best = json.load(open(parent / run / "best.json"))
+        assert best["selection_score"] == pytest.approx(scores.min())
+        assert best["candidate"] == rows[int(np.argmin(scores))]["candidate"]  # the first of equal scores
+        assert best["eval_seeds"] == 2 and best["selected_by"].startswith("raukf-gym select")
+        # the old best model rescored on the same episodes gets the score training gave it, so the winner is never worse
+        assert float(rows[-1]["selection_score"]) == pytest.approx(trained_best[run]["selection_score"], rel=1e-12)
+        assert best["selection_score"] <= trained_best[run]["selection_score"]
+        # a checkpoint taken at an evaluation step scores what training measured there
+        measured = {int(r["timesteps"]): float(r["validation_rmse_deg"]) for r in csv.DictReader(open(parent / run / "metrics.csv"))}
+        same = [r for r in rows if r["candidate"].startswith("step_") and int(r["timesteps"]) in measured]
+        assert same
+        for r in same:
+            assert float(r["validation_rmse_deg"]) == pytest.approx(measured[int(r["timesteps"])], rel=1e-12)
+    assert (parent / "learning_curves.png").stat().st_size > 0
+    # the installed best model loads and verifies against the updated manifest
+    from raukf_gym.evaluation import LearnedPolicy
+
+    LearnedPolicy(str(run0), which="best")
+    # the original runs were not touched
+    assert not (two_runs / "tiny__0" / "selection.csv").exists()
+
+
+def test_select_refuses_bad_input_in_one_line(two_runs, tmp_path, capsys):
+    for argv, msg in (
+        ([str(tmp_path / "nothing")], "not a training run"),
+        ([str(two_runs), "--seeds", "0"], "--seeds 0 is out of range"),
+        ([str(two_runs), "--tolerance", "-1"], "--tolerance -1.0 is out of range"),
+        ([str(two_runs), "--suite", str(tmp_path / "missing.yaml")], "missing.yaml"),
+    ):
+        assert cli_main(["select", *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error:") and msg in err[0], err
+    assert not (two_runs / "tiny__0" / "selection.csv").exists()

@@ -1,0 +1,148 @@
+"""The evaluation protocol (validation vs test suite) and the across-training-seed report, by hand."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from raukf_gym import across_seeds
+from raukf_gym.evaluation import expand_specs, load_suite
+
+REPO = os.path.join(os.path.dirname(__file__), "..")
+
+
+def test_validation_and_test_suites_share_scenarios_and_no_seed():
+    val = load_suite(os.path.join(REPO, "configs", "scenarios", "validation.yaml"))
+    test = load_suite(os.path.join(REPO, "configs", "scenarios", "test.yaml"))
+    assert val.scenarios == test.scenarios and val.env_config == test.env_config
+    kinds = {k for s in test.scenarios if s.randomize is not None for k in s.randomize.faults.kinds if s.randomize.faults.probability > 0}
+    assert {"gyro_bias_step", "gyro_bias_ramp", "mag_scale"} <= kinds  # issue 11: trained-size process and scale faults
+    assert any(s.randomize is not None and s.randomize.mag_sigma_nT[0] >= 600.0 for s in test.scenarios)  # an R mismatch
+    ranges = {
+        "validation": range(val.base_seed, val.base_seed + val.seeds),
+        "test": range(test.base_seed, test.base_seed + test.seeds),
+        "test before issue 11": range(1_000_000, 1_000_010),
+        "tuning": range(800_000, 800_048),
+        "training env streams": range(0, 1000),
+    }
+    names = list(ranges)
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            assert not set(ranges[a]) & set(ranges[b]), (a, b)
+
+
+def _rows(policy, scenario, values, train_seed="", fmax=None):
+    return [
+        {"scenario": scenario, "policy": policy, "seed": i, "train_seed": train_seed, "attitude_rmse_deg": v, "whole_rmse_deg": v,
+         "fault_window_max_deg": (fmax if fmax is not None else 2 * v), "reconvergence_s": 0.0, "nees_mean": 3.0, "detection_delay_s": 0.0,
+         "false_alarm_rate": 0.0, "final_error_deg": v, "diverged": False, "lost": v > 100.0, "fault_kind": ""}
+        for i, v in enumerate(values)
+    ]  # fmt: skip
+
+
+def _campaign(seeds_per_scenario=2, jitter=0.0):
+    """Two scenarios; paper, best_constant and three learned runs (see the hand numbers below)."""
+    e = np.arange(seeds_per_scenario) * jitter  # distinct values per seed (no Wilcoxon ties)
+    rows = []
+    for sc, paper, best in (("A", 1.0, 0.5), ("B", 2.0, 1.0)):
+        rows += _rows("paper", sc, paper + e) + _rows("best_constant", sc, best + e)
+    for ts, (a, b) in enumerate([(0.25, 0.5), (0.5, 2.0), (0.25, 1.0)]):
+        rows += _rows("learned", "A", a + e, ts) + _rows("learned", "B", b + e, ts)
+    return rows
+
+
+def test_collapse_runs_averages_training_runs_per_episode():
+    rows = _campaign() + _rows("learned", "C", [1.0, 300.0], 0) + _rows("learned", "C", [3.0, 1.0], 1)
+    flat = {(r["scenario"], r["policy"], r["seed"]): r for r in across_seeds.collapse_runs(rows)}
+    assert flat[("B", "learned", 0)]["attitude_rmse_deg"] == pytest.approx((0.5 + 2.0 + 1.0) / 3)
+    assert flat[("B", "learned", 0)]["n_runs"] == 3 and flat[("B", "paper", 0)]["n_runs"] == 1
+    assert flat[("C", "learned", 0)]["attitude_rmse_deg"] == 2.0
+    assert flat[("C", "learned", 1)]["lost"] == 1  # one of two runs lost: counted, not dropped
+    assert across_seeds.set_policies(rows) == {"learned": [0, 1, 2]}
+
+
+def test_across_seeds_by_hand():
+    acr = across_seeds.across_seeds(_campaign(), reps=500)
+    L, P, B = (acr["policies"][p] for p in ("learned", "paper", "best_constant"))
+    # per-run suite means: (0.25 + 0.5) / 2, (0.5 + 2) / 2, (0.25 + 1) / 2; the IQM of three is their mean
+    assert L["suite_mean_rmse_per_run"] == pytest.approx([0.375, 1.25, 0.625])
+    assert L["suite_rmse_iqm"] == pytest.approx(0.75) and P["suite_rmse_iqm"] == 1.5 and B["suite_rmse_iqm"] == 0.75
+    assert L["suite_rmse_iqm_ci"][0] <= 0.75 <= L["suite_rmse_iqm_ci"][1] and L["suite_rmse_iqm_ci"][0] < L["suite_rmse_iqm_ci"][1]
+    assert P["suite_rmse_iqm_ci"] == [1.5, 1.5]  # one deterministic run: no seed spread
+    # normalised by the paper's scenario means: [0.25, 0.25], [0.5, 1], [0.25, 0.5]; IQM of the six cuts one each side
+    assert L["normalized"]["iqm"] == pytest.approx(0.375) and L["normalized"]["mean"] == pytest.approx(2.75 / 6)
+    assert L["per_scenario"]["B"]["rmse_iqm"] == pytest.approx(3.5 / 3)
+    poi = {x["baseline"]: x for x in acr["probability_of_improvement"]}
+    # vs best_constant: A 2 wins + 1 tie of 3 = 5/6, B 1 win + 1 tie = 1/2; vs paper: A 1, B 5/6
+    assert poi["best_constant"]["p"] == pytest.approx((5 / 6 + 0.5) / 2) and poi["paper"]["p"] == pytest.approx((1 + 5 / 6) / 2)
+    assert set(poi) == {"paper", "best_constant"}
+
+
+def test_targets_by_hand():
+    rows = _campaign(seeds_per_scenario=6, jitter=0.01)
+    by_target = {x["target"]: x for x in across_seeds.targets(rows, across_seeds.across_seeds(rows, reps=200), "learned")}
+    assert len(by_target) == 4
+    vs_paper = by_target["suite mean RMSE, IQM over training runs, <= 0.6 x paper (paired p < 0.01)"]
+    assert vs_paper["passed"] and "ratio 0.5" in vs_paper["measured"]
+    best = by_target["suite mean RMSE, IQM over training runs, <= 0.85 x best_constant (paired p < 0.01)"]
+    assert not best["passed"] and "ratio 1.0" in best["measured"]  # equal IQM: not 0.85x
+    worst = by_target["no scenario more than 5 % worse than best_constant (IQM; RMSE and fault-window max)"]
+    assert not worst["passed"] and "worst: B" in worst["measured"]  # B: IQM 1.1767 vs 1.0 + jitter mean
+    # a learned policy better everywhere passes all four
+    good = [
+        dict(r, attitude_rmse_deg=r["attitude_rmse_deg"] * 0.2, fault_window_max_deg=r["fault_window_max_deg"] * 0.2) if r["policy"] == "learned" else r for r in rows
+    ]
+    assert all(x["passed"] for x in across_seeds.targets(good, across_seeds.across_seeds(good, reps=200), "learned"))
+
+
+def test_a_multi_seed_training_directory_is_one_policy(tmp_path, trained_run, tiny_env_config):
+    from raukf_gym.cli import main as cli_main
+
+    parent = tmp_path / "ppo"
+    for seed in (3, 1):
+        d = parent / f"tiny__{seed}"
+        shutil.copytree(trained_run, d, ignore=shutil.ignore_patterns("checkpoints", "tb"))
+        cfg = yaml.safe_load(open(d / "config.yaml"))
+        cfg["args"]["seed"] = seed
+        (d / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    runs = expand_specs(["paper", f"model:{parent}@best"])
+    assert [(r.label, r.train_seed) for r in runs] == [("paper", None), ("learned", 1), ("learned", 3)]
+    suite = {"env_config": tiny_env_config, "seeds": 2, "base_seed": 1500000,
+             "scenarios": [{"name": "nominal", "duration_s": 1000.0, "randomize": {"faults": {"probability": 0.0}}, "nominal": True}]}  # fmt: skip
+    (tmp_path / "suite.yaml").write_text(yaml.safe_dump(suite))
+    out = tmp_path / "eval"
+    assert (
+        cli_main(
+            [
+                "evaluate",
+                "--suite",
+                str(tmp_path / "suite.yaml"),
+                "--policies",
+                "paper",
+                "best_constant",
+                f"model:{parent}@best",
+                "--out",
+                str(out),
+                "--workers",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    rows = list(csv.DictReader(open(out / "runs.csv")))
+    assert sorted((r["policy"], r["train_seed"]) for r in rows) == sorted(
+        [("paper", "")] * 2 + [("best_constant", "")] * 2 + [("learned", "1")] * 2 + [("learned", "3")] * 2
+    )
+    s = json.load(open(out / "summary.json"))
+    assert s["across_seeds"]["policies"]["learned"]["train_seeds"] == [1, 3]
+    assert s["summary"]["nominal"]["learned"]["n"] == 2  # the paired tables: one value per episode (the runs' mean)
+    md = (out / "summary.md").read_text()
+    assert "## Across training seeds" in md and "## Probability of improvement" in md
+    assert (out / "fig_probability_of_improvement.png").exists()
