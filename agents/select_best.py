@@ -23,73 +23,65 @@ import os
 import sys
 import time
 
-import numpy as np
-
 from raukf_gym.config import ConfigError
 
 
-def _candidates(run_dir: str) -> list[tuple[str, str, str]]:
-    """(label, directory, which) of every policy of the run that verifies against its manifest."""
+def _candidates(run_dir: str) -> list:
+    """(label, verified files) of every policy of the run that verifies against its manifest."""
     from raukf_gym.policy_io import checkpoint_dirs, read_policy_files
 
+    places = [(f"step_{step}", path, "final") for step, path in sorted(checkpoint_dirs(os.path.join(run_dir, "checkpoints")))]
     out = []
-    for step, path in sorted(checkpoint_dirs(os.path.join(run_dir, "checkpoints"))):
+    for label, directory, which in [*places, ("final", run_dir, "final"), ("best", run_dir, "best")]:
         try:
-            read_policy_files(path, "final")
+            out.append((label, read_policy_files(directory, which)))
         except ConfigError:
-            continue  # a checkpoint that does not verify is no candidate
-        out.append((f"step_{step}", path, "final"))
-    for which in ("final", "best"):
-        try:
-            read_policy_files(run_dir, which)
-        except ConfigError:
-            continue
-        out.append((which, run_dir, which))
+            continue  # a policy that does not verify is no candidate
     return out
+
+
+def _run_args(run_dir: str):
+    """The training args the run was started with (its config.yaml), defaults filled in."""
+    from raukf_gym.agents.common import load_args
+    from raukf_gym.agents.train import Args
+
+    from raukf_gym.evaluation import _run_config
+
+    saved = dict(_run_config(run_dir).get("args") or {})
+    saved.pop("out_dir", None)  # runs written before --out existed
+    return load_args(Args, saved, [])
 
 
 def select_run(run_dir: str, seeds: int, tolerance: float | None, suite_path: str | None, command: str) -> dict:
     """Score every candidate of one run and make the winner its best model; returns best.json's row."""
-    import yaml
-    from raukf_gym.agents.train import NormalizedModel, selection_score, validation_rmse, write_metrics
+    from raukf_gym.agents.train import NormalizedModel, validation_fields, validation_rmse, write_metrics
 
     from raukf_gym.atomic import write_json_atomic
     from raukf_gym.evaluation import _run_env_config, load_suite
     from raukf_gym.paths import resolve_input
     from raukf_gym.policies import PaperPolicy
-    from raukf_gym.policy_io import copy_policy, load_model, load_vecnormalize, read_policy_files
+    from raukf_gym.policy_io import copy_policy, load_model, load_vecnormalize
 
-    with open(os.path.join(run_dir, "config.yaml")) as fh:
-        run_args = yaml.safe_load(fh)["args"]
+    run_args = _run_args(run_dir)
     env_cfg = _run_env_config(run_dir)
-    suite = load_suite(resolve_input(suite_path or run_args.get("eval_suite", "configs/scenarios/validation.yaml")))
-    tol = float(run_args.get("selection_tolerance", 0.0) if tolerance is None else tolerance)
+    suite_path = suite_path or run_args.eval_suite
+    suite = load_suite(resolve_input(suite_path))
+    tol = run_args.selection_tolerance if tolerance is None else float(tolerance)
     ref = validation_rmse(suite, env_cfg, PaperPolicy(env_cfg), seeds)
     rows, best = [], None
-    for label, directory, which in _candidates(run_dir):
-        files = read_policy_files(directory, which)
+    for label, files in _candidates(run_dir):
         model, vn = load_model(files), load_vecnormalize(files)
-        rmse = validation_rmse(suite, env_cfg, NormalizedModel(model, vn), seeds)
-        score, ratio, group = selection_score(rmse, ref, tol)
-        row = {
-            "candidate": label,
-            "timesteps": int(model.num_timesteps),
-            "validation_rmse_deg": float(np.mean(np.concatenate(list(rmse.values())))),
-            "reference_rmse_deg": float(np.mean(np.concatenate(list(ref.values())))),
-            "ratio_to_reference": ratio,
-            "selection_score": score,
-            "score_group": group,
-            **{f"rmse_{sc}": float(np.mean(v)) for sc, v in rmse.items()},
-        }
+        scores, per_scenario = validation_fields(validation_rmse(suite, env_cfg, NormalizedModel(model, vn), seeds), ref, tol)
+        row = {"candidate": label, "timesteps": int(model.num_timesteps), **scores, **per_scenario}
         rows.append(row)
-        if best is None or score < best[0]:  # ties keep the earlier (fewer steps) candidate
-            best = (score, row, files)
+        if best is None or row["selection_score"] < best[0]["selection_score"]:  # ties keep the earlier (fewer steps) candidate
+            best = (row, files)
     if best is None:
         raise ConfigError(f"{run_dir}: no checkpoint or model verifies against its manifest; nothing to select from")
     write_metrics(os.path.join(run_dir, "selection.csv"), rows)
-    score, row, files = best
+    row, files = best
     copy_policy(files, run_dir, "best")
-    out = {**row, "selected_by": command, "eval_seeds": seeds, "selection_tolerance": tol, "suite": suite_path or run_args.get("eval_suite")}
+    out = {**row, "selected_by": command, "eval_seeds": seeds, "selection_tolerance": tol, "suite": suite_path}
     write_json_atomic(os.path.join(run_dir, "best.json"), out)
     return out
 
@@ -97,8 +89,7 @@ def select_run(run_dir: str, seeds: int, tolerance: float | None, suite_path: st
 def select_job(run_dir: str, seeds: int, tolerance: float | None, suite_path: str | None, command: str) -> dict:
     """One run as a campaign job."""
     row = select_run(run_dir, seeds, tolerance, suite_path, command)
-    keys = {"candidate": "candidate", "timesteps": "timesteps", "selection_score": "selection_score", "ratio": "ratio_to_reference"}
-    return {"run_dir": run_dir, **{k: row[v] for k, v in keys.items()}}
+    return {"run_dir": run_dir, **{k: row[k] for k in ("candidate", "timesteps", "selection_score", "ratio_to_reference")}}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -137,11 +128,8 @@ def run(ns: argparse.Namespace, command: str) -> int:
     def done(res) -> None:
         if not ns.quiet or not res.ok:
             v = res.value or {}
-            print(
-                f"[select] {res.key}: "
-                + (f"{v['candidate']} (step {v['timesteps']}), score {v['selection_score']:.3f}, suite ratio {v['ratio']:.3f}" if res.ok else f"FAILED: {res.error}"),
-                flush=True,
-            )
+            picked = f"{v['candidate']} (step {v['timesteps']}), score {v['selection_score']:.3f}, suite ratio {v['ratio_to_reference']:.3f}" if res.ok else ""
+            print(f"[select] {res.key}: " + (picked if res.ok else f"FAILED: {res.error}"), flush=True)
 
     rep = run_campaign(jobs, ns.backend, ns.workers, ns.ray_address, on_done=done)
     if runs != [ns.run_dir]:  # a multi-seed training: its learning curves, now from selection.csv

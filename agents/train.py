@@ -117,6 +117,26 @@ def validation_rmse(suite, env_cfg, policy, n_seeds: int) -> dict[str, np.ndarra
     return {sc.name: np.array([r["attitude_rmse_deg"] for r in run_scenario(suite, sc, lambda _: policy, "", seeds, base=env_cfg)]) for sc in suite.scenarios}
 
 
+def suite_mean(rmse: dict[str, np.ndarray]) -> float:
+    """Mean RMSE [deg] over every scenario and seed of :func:`validation_rmse`'s result."""
+    return float(np.mean(np.concatenate(list(rmse.values()))))
+
+
+def validation_fields(rmse: dict[str, np.ndarray], ref_rmse: dict[str, np.ndarray], tolerance: float) -> tuple[dict, dict]:
+    """The validation columns of ``metrics.csv`` and ``selection.csv``: the scores (suite RMSE of the
+    policy and of the reference, their ratio, :func:`selection_score` and the scenario that set it)
+    and each scenario's mean RMSE (``rmse_<scenario>``)."""
+    score, ratio, group = selection_score(rmse, ref_rmse, tolerance)
+    scores = {
+        "validation_rmse_deg": suite_mean(rmse),
+        "reference_rmse_deg": suite_mean(ref_rmse),
+        "ratio_to_reference": ratio,
+        "selection_score": score,
+        "score_group": group,
+    }
+    return scores, {f"rmse_{sc}": float(np.mean(v)) for sc, v in rmse.items()}
+
+
 def selection_score(rmse: dict[str, np.ndarray], ref_rmse: dict[str, np.ndarray], tolerance: float = 0.0) -> tuple[float, float, str]:
     """Model-selection score on the validation suite (lower is better; the untrained, warm-started
     policy scores 1.0). A policy whose every scenario mean RMSE is within ``1 + tolerance`` of the
@@ -124,7 +144,7 @@ def selection_score(rmse: dict[str, np.ndarray], ref_rmse: dict[str, np.ndarray]
     that loses more than that on any scenario scores its worst per-scenario ratio (> 1 +
     tolerance), so a policy that wins on average but loses on one kind of scenario is not picked.
     Returns (score, suite ratio, the scenario that set the score, or "all")."""
-    overall = float(np.mean(np.concatenate(list(rmse.values()))) / np.mean(np.concatenate(list(ref_rmse.values()))))
+    overall = suite_mean(rmse) / suite_mean(ref_rmse)
     worst, worst_sc = -np.inf, "all"
     for sc, v in rmse.items():
         r = float(np.mean(v) / np.mean(ref_rmse[sc]))
@@ -191,17 +211,14 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
             self.last_eval = self.model.num_timesteps
             t_eval = time.time()
             rmse = validation_rmse(suite, env_cfg, NormalizedModel(self.model, vecnorm_getter()), args.eval_seeds)
-            score, ratio, worst_group = selection_score(rmse, ref_rmse, args.selection_tolerance)
+            scores, per_scenario = validation_fields(rmse, ref_rmse, args.selection_tolerance)
+            score, ratio, worst_group = scores["selection_score"], scores["ratio_to_reference"], scores["score_group"]
             row = {
                 "timesteps": self.model.num_timesteps,
                 "wall_s": round(time.time() - t_start, 1),
-                "validation_rmse_deg": float(np.mean(np.concatenate(list(rmse.values())))),
-                "reference_rmse_deg": float(np.mean(np.concatenate(list(ref_rmse.values())))),
-                "ratio_to_reference": ratio,
-                "selection_score": score,
-                "score_group": worst_group,
+                **scores,
                 "ep_rew_mean": float(np.mean([e["r"] for e in self.model.ep_info_buffer])) if self.model.ep_info_buffer else float("nan"),
-                **{f"rmse_{sc}": float(np.mean(v)) for sc, v in rmse.items()},
+                **per_scenario,
             }
             metrics.append(row)
             write_metrics(metrics_path, metrics)
@@ -492,8 +509,9 @@ def run(ns: argparse.Namespace, command: str) -> int:
             raise ConfigError("--seeds starts new runs; resume each run with --resume RUN_DIR")
         if any(sd < 0 for sd in ns.seeds) or len(set(ns.seeds)) != len(ns.seeds):
             raise ConfigError(f"--seeds {' '.join(map(str, ns.seeds))}: allowed distinct seeds >= 0")
-        if not 1 <= ns.workers <= 256:
-            raise ConfigError(f"--workers {ns.workers} is out of range: allowed 1 <= workers <= 256")
+        from raukf_gym.campaign import check_backend_arguments
+
+        check_backend_arguments(ns)
         args = load_args(Args, ns.config, ns.overrides)
         return train_seeds(args, ns.seeds, ns.out, ns.force, command, ns.backend, ns.workers, ns.ray_address, verbose=not ns.quiet)
     if ns.backend != "local":

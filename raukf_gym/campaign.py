@@ -261,7 +261,7 @@ class RayBackend:
             kwargs["address"] = self.address
         else:
             kwargs["num_cpus"] = self.workers
-        # the project's working directory on every worker (a local instance shares it already)
+        # the same hashing and single-threaded numerics on every worker as in a local pool process
         kwargs["runtime_env"] = {"env_vars": {"PYTHONHASHSEED": "0", "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}}
         try:
             ray.init(**kwargs)
@@ -330,8 +330,6 @@ def run_campaign(jobs: Sequence[Job], backend: str = "local", workers: int = 2, 
 
 def check_backend_arguments(ns) -> None:
     """The checks of :func:`add_backend_arguments`' flags (one-line errors)."""
-    from raukf_gym.validation import ConfigError
-
     if not 1 <= ns.workers <= 256:
         raise ConfigError(f"--workers {ns.workers} is out of range: allowed 1 <= workers <= 256")
     if ns.ray_address and ns.backend != "ray":

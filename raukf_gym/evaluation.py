@@ -210,7 +210,8 @@ def run_dirs_of(path: str) -> list[str]:
     if not os.path.isdir(path):
         return []
     runs = [os.path.join(path, d) for d in sorted(os.listdir(path)) if os.path.isfile(os.path.join(path, d, "config.yaml"))]
-    return sorted(runs, key=lambda r: (_run_seed(r) is None, _run_seed(r) or 0, r))
+    seeds = {r: _run_seed(r) for r in runs}
+    return sorted(runs, key=lambda r: (seeds[r] is None, seeds[r] or 0, r))
 
 
 POLICY_SPECS = (
