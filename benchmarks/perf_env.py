@@ -97,15 +97,26 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--out", default=os.path.join(REPO, "results", "perf.md"))
     args = ap.parse_args()
+    from raukf_gym.filter.batch import THREADS_ENV
+
+    os.environ[THREADS_ENV] = "1"
     s = bench_single(args.seconds)
-    rows = [("single env (gymnasium.make, wrappers included)", s["env_steps_s"], s["filter_steps_s"])]
-    for n in (1, 16, 64, 256):
-        v = bench_vector(n, args.seconds)
-        rows.append((f"vector env, N = {n}", v["env_steps_s"], v["filter_steps_s"]))
+    rows = [("single env (gymnasium.make, wrappers included), 1 thread", s["env_steps_s"], s["filter_steps_s"])]
+    at64 = {}
+    for threads in (1, 2):
+        os.environ[THREADS_ENV] = str(threads)  # read by every BatchFilter.run
+        for n in (1, 16, 64, 256):
+            if threads == 2 and n == 1:
+                continue  # one slot's call is below the threading threshold
+            v = bench_vector(n, args.seconds)
+            rows.append((f"vector env, N = {n}, {threads} thread{'s' if threads > 1 else ''}", v["env_steps_s"], v["filter_steps_s"]))
+            if n == 64:
+                at64[threads] = v["filter_steps_s"]
+    del os.environ[THREADS_ENV]
     k = EnvConfig().interval_steps
     lines = [
         f"Command: `python benchmarks/perf_env.py` on {time.strftime('%Y-%m-%d', time.gmtime())}, "
-        f"{platform.machine()}, one core (numba kernels are serial), {args.seconds:.0f} s per case, random actions, "
+        f"{platform.machine()}, {args.seconds:.0f} s per case, the filter kernel on 1 or 2 threads (`RAUKF_GYM_THREADS`), random actions, "
         f"RAUKF-v1 defaults: {k} filter steps per env step, 20000-s episodes (200 env steps), each reset generates "
         "a new truth trajectory (counted in the time).",
         "",
@@ -116,7 +127,8 @@ def main() -> None:
         lines.append(f"| {label} | {es:,.0f} | {fs:,.0f} | {2 * fs:,.0f} |")
     lines += [
         "",
-        f"- vector env at N = 64: **{rows[3][2]:,.0f}** agent filter steps/s (target >= 200,000).",
+        f"- vector env at N = 64: **{at64[1]:,.0f}** agent filter steps/s on one thread (target >= 200,000), "
+        f"**{at64[2]:,.0f}** on two (issue 12 target >= 1,000,000 on two cores; {at64[2] / at64[1]:.2f}x).",
         f"- single env: {s['step_us']:.1f} us per env step, of which {s['filter_us']:.1f} us is spent in the compiled filter "
         f"kernel (agent + reference, {k} steps each, timed inside the same env steps); **{s['overhead_us']:.1f} us** beyond "
         "the filter work (target <= 50 us). "

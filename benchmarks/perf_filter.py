@@ -56,11 +56,11 @@ def compile_times() -> tuple[float, float]:
     return cold, warm
 
 
-def time_batch(traj, cfg, B: int, n_steps: int, variant: str = "raukf", repeats: int = 3) -> float:
-    """Best-of-``repeats`` microseconds per filter step for ``B`` filters over ``n_steps``."""
+def time_batch(traj, cfg, B: int, n_steps: int, variant: str = "raukf", repeats: int = 3, threads: int = 1) -> float:
+    """Best-of-``repeats`` microseconds per filter step (wall time) for ``B`` filters over ``n_steps`` on ``threads``."""
     best = np.inf
     for _ in range(repeats):
-        bf = BatchFilter(B, cfg, 1.0)
+        bf = BatchFilter(B, cfg, 1.0, threads=threads)
         idx = np.arange(B) % traj.n_traj
         bf.reset(slice(None), traj.q_BI_est0[idx], variant, traj_idx=idx)
         t0 = time.perf_counter()
@@ -108,22 +108,26 @@ def main() -> None:
     rows = []
     for variant in ("ukf", "raukf"):
         rows.append((f"1 filter, {variant}, whole {n}-step run in one call", time_batch(traj, cfg, 1, n, variant)))
-    for B, steps in ((1, 4000), (64, 4000), (1024, 1000)) if not args.quick else ((1, 400), (64, 400), (1024, 20)):
-        rows.append((f"B = {B}, raukf, {steps} steps per call", time_batch(traj, cfg, B, steps)))
+    cases = ((1, 4000), (8, 4000), (64, 4000), (256, 2000), (1024, 1000), (4096, 250)) if not args.quick else ((1, 400), (64, 400), (1024, 20))
+    for threads in (1, 2):
+        for B, steps in cases:
+            if threads == 1 or B > 1:
+                rows.append((f"B = {B}, raukf, {steps} steps per call, {threads} thread{'s' if threads > 1 else ''}", time_batch(traj, cfg, B, steps, threads=threads)))
     fp_us = time_filterpy(traj, cfg, args.filterpy_steps)
     ukf_us = rows[0][1]
 
     lines = [
         f"Command: `python benchmarks/perf_filter.py` on {time.strftime('%Y-%m-%d', time.gmtime())}, "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        "one thread (the kernel is serial).",
+        "wall time per filter step; the batch is split over the given number of threads (`RAUKF_GYM_THREADS`, default: every core).",
         "",
         "| case | us per filter step | target |",
         "|---|---|---|",
     ]
-    targets = {0: "<= 4", 1: "<= 4", 3: "<= 3"}
-    for i, (label, us) in enumerate(rows):
-        lines.append(f"| {label} | {us:.2f} | {targets.get(i, '')} |")
+    targets = {"B = 64, raukf, 4000 steps per call, 1 thread": "<= 0.5 (issue 12; <= 3 before)", "B = 1024, raukf, 1000 steps per call, 1 thread": "<= 0.5 (issue 12)"}
+    targets.update({rows[0][0]: "<= 4", rows[1][0]: "<= 4"})
+    for label, us in rows:
+        lines.append(f"| {label} | {us:.2f} | {targets.get(label, '')} |")
     lines += [
         f"| filterpy UnscentedKalmanFilter, same USQUE model and trajectory ({args.filterpy_steps} steps) | {fp_us:.1f} | |",
         "",

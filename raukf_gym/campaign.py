@@ -107,11 +107,15 @@ def _one_line(exc: BaseException) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
-def _worker_main(conn) -> None:
+def _worker_main(conn, filter_threads: int = 1) -> None:
     """A worker process: run the jobs it is sent until it gets None. Ctrl-C is the parent's to
-    handle (it stops the workers), not the worker's."""
+    handle (it stops the workers), not the worker's. ``filter_threads``: the kernel threads of
+    each job (the cores shared out over the workers), unless the user set them."""
     import signal
 
+    from raukf_gym.filter.batch import THREADS_ENV
+
+    os.environ.setdefault(THREADS_ENV, str(filter_threads))
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     while True:
         msg = conn.recv()
@@ -126,9 +130,9 @@ def _worker_main(conn) -> None:
 
 
 class _Worker:
-    def __init__(self, ctx):
+    def __init__(self, ctx, filter_threads: int = 1):
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker_main, args=(child,), daemon=True)
+        self.proc = ctx.Process(target=_worker_main, args=(child, filter_threads), daemon=True)
         self.proc.start()
         child.close()
         self.job: Job | None = None
@@ -162,7 +166,11 @@ class LocalBackend:
         pending = list(jobs)
         attempts = {j.key: 0 for j in jobs}
         results: dict[str, JobResult] = {}
-        workers = [_Worker(ctx) for _ in range(min(self.workers, len(jobs)) or 1)]
+        from raukf_gym.filter.batch import available_cores
+
+        n_workers = min(self.workers, len(jobs)) or 1
+        threads = max(1, available_cores() // n_workers)
+        workers = [_Worker(ctx, threads) for _ in range(n_workers)]
 
         def finish(job: Job, ok: bool, value: Any, error: str, wall_s: float) -> None:
             if ok or attempts[job.key] >= max_attempts:
@@ -201,7 +209,7 @@ class LocalBackend:
                         job, w.job = w.job, None
                         code = w.proc.exitcode
                         w.stop(kill=True)
-                        workers[i] = _Worker(ctx)  # a fresh process for the next job
+                        workers[i] = _Worker(ctx, threads)  # a fresh process for the next job
                         finish(job, False, None, f"worker process died (exit code {code})", 0.0)
         except BaseException:
             for w in workers:
@@ -235,6 +243,9 @@ def _run_inprocess(jobs, on_done, max_attempts):
 
 
 def _ray_call(fn: str, kwargs: dict[str, Any]) -> tuple[Any, float]:
+    from raukf_gym.filter.batch import THREADS_ENV
+
+    os.environ.setdefault(THREADS_ENV, "1")  # a task holds one CPU
     t0 = time.perf_counter()
     return call(fn, kwargs), time.perf_counter() - t0
 

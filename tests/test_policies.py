@@ -68,7 +68,7 @@ def _map(a, row, p, center):
     )
     act[row] = [p.lo, p.hi, float(p.log), center, float(p.off_at_zero)]
     g, t, mu, pfp = np.zeros(n), np.zeros(n), np.zeros(n, np.int64), np.zeros((n, PF.N_PF_PARAM))
-    assert map_actions(a[:, None].copy(), np.array([row]), act, params, np.zeros(n, np.int64), 0.0, np.zeros(6), g, t, mu, pfp, 64.0, 1.0, 25.0) == -1
+    assert map_actions(a[:, None].copy(), np.array([row]), act, params, np.zeros(n, np.int64), 0.0, np.zeros(6), (g, t, mu, pfp), (64.0, 1.0, 25.0)) == -1
     return params, pfp
 
 

@@ -19,54 +19,30 @@ from collections.abc import Callable
 import numpy as np
 
 from raukf_gym.envs.config import ACTION_NAMES, REWARD_KINDS, EnvConfig, draw_scenario
-from raukf_gym.envs.post import I_G, I_REF_RMSE, I_RMSE, I_T, I_THR, INFO_LAYOUT, N_INFO, N_OBS, map_actions, post_step
+from raukf_gym.envs.layout import N_MEMORY, N_OBS, OBS_HIGH, OBS_LOW, OBS_TABLE
+from raukf_gym.envs.post import (
+    I_G,
+    I_REF_RMSE,
+    I_RMSE,
+    I_T,
+    I_THR,
+    INFO_LAYOUT,
+    N_INFO,
+    PostFilters,
+    PostOut,
+    PostReward,
+    PostSettings,
+    PostTruth,
+    map_actions,
+    post_step,
+)
 from raukf_gym.filter import kernel as K
 from raukf_gym.filter.batch import VARIANTS, BatchFilter
 from raukf_gym.sim.scenario import ScenarioConfig
 from raukf_gym.sim.trajectory import TRUTH_BYTES_PER_SAMPLE, Trajectory, check_fits_in_memory, generate_trajectory
 
-#: observation entries: (name, low, high, description) -- the env docstring tables them
-OBS_SPEC = [
-    ("nis_mean", -5.0, 8.0, "log10(mean NIS / 3) over the interval (0 when healthy)"),
-    ("nis_max", -5.0, 8.0, "log10(max NIS / 3) over the interval"),
-    ("flagged_fraction", 0.0, 1.0, "share of the interval's samples the chi-square test flagged"),
-    ("nu_mean_x", -20.0, 20.0, "mean whitened innovation (P_yy + R)^-1/2 e, x"),
-    ("nu_mean_y", -20.0, 20.0, "same, y"),
-    ("nu_mean_z", -20.0, 20.0, "same, z"),
-    ("nu_std_x", -3.0, 4.0, "log10 standard deviation of the whitened innovation, x (0 when healthy)"),
-    ("nu_std_y", -3.0, 4.0, "same, y"),
-    ("nu_std_z", -3.0, 4.0, "same, z"),
-    ("log_p_attitude", -5.0, 5.0, "(mean log10 diag P, attitude block - its log10 at start) / 10"),
-    ("log_p_gyro_bias", -5.0, 5.0, "same, gyro-bias block"),
-    ("log_p_mag_bias", -5.0, 5.0, "same, magnetometer-bias block"),
-    ("log_q_attitude", -5.0, 5.0, "(mean log10 diag Q, attitude block - log10 of the initial Q) / 10"),
-    ("log_q_gyro_bias", -5.0, 5.0, "same, gyro-bias block"),
-    ("log_q_mag_bias", -5.0, 5.0, "same, magnetometer-bias block"),
-    ("gamma", -2.0, 2.0, "gamma in force, on the action scale (0 = paper value, -1 / +1 = range ends)"),
-    ("chi2_threshold", -2.0, 2.0, "fault threshold in force, on the action scale"),
-    ("mu", -2.0, 2.0, "window length in force, on the action scale"),
-    ("elapsed_time", 0.0, 1.0, "log10(1 + min(t, 10000 s) / 100 s) / log10(101): saturates at 10000 s, so a longer episode stays in the training range"),
-    ("field_magnitude", 0.0, 10.0, "mean measured field magnitude over the interval / 50000 nT"),
-    ("nis_mean_prev", -5.0, 8.0, "entry 0 of the previous interval"),
-    ("nis_mean_slow", -5.0, 8.0, "entry 0 low-passed over the intervals so far, 1000 s time constant"),
-    ("anomaly_time", 0.0, 2.0, "log10(1 + t_a / 100 s) / 2; t_a [s]: how long the interval mean NIS has stayed above 9 (3 x healthy)"),
-    ("gyro_bias_move", 0.0, 3.0, "log10(1 + norm of the gyro-bias estimate's change over the interval / its 1-sigma)"),
-    ("gyro_bias_move_slow", 0.0, 3.0, "entry 23 low-passed, 1000 s time constant"),
-    ("mag_bias_move", 0.0, 3.0, "same for the magnetometer-bias estimate"),
-    ("pf_z_30", 0.0, 6.0, "log10(1 + largest perpendicular statistic z over the interval), 30-s window (process-fault evidence; chi-square 2-3 dof when healthy)"),
-    ("pf_z_100", 0.0, 6.0, "same, 100-s window"),
-    ("pf_z_300", 0.0, 6.0, "same, 300-s window"),
-    ("mag_residual_mean", -20.0, 20.0, "mean normalised field-magnitude residual r over the interval (measurement-fault evidence, attitude-independent; 0 when healthy)"),
-    ("mag_residual_rms", -3.0, 4.0, "log10 RMS of r over the interval (0 when healthy; log10 of the true-to-nominal noise ratio under an R mismatch)"),
-    ("pf_locked", 0.0, 1.0, "share of the interval in a measurement-fault lockout of the process-fault detector"),
-    ("pf_detections", 0.0, 5.0, "process-fault detections in the interval"),
-    ("pf_since_detection", 0.0, 2.0, "log10(1 + time since the last process-fault detection / 100 s) / 3; 2 if none yet"),
-    ("pf_threshold", -2.0, 2.0, "process-fault threshold in force, on the action scale (0: the response off)"),
-    ("pf_cap", -2.0, 2.0, "largest gyro-bias bump in force, on the action scale"),
-    ("pf_refractory", -2.0, 2.0, "refractory time in force, on the action scale"),
-]
-OBS_LOW = np.array([o[1] for o in OBS_SPEC], dtype=np.float32)
-OBS_HIGH = np.array([o[2] for o in OBS_SPEC], dtype=np.float32)
+#: observation entries (raukf_gym.envs.layout tables them; the env docstring reads the table)
+OBS_SPEC = OBS_TABLE
 
 def cfg_pf_threshold(cfg: EnvConfig) -> float:
     """The detector's threshold while the process-fault response is off (it still reports detections)."""
@@ -146,7 +122,8 @@ class EnvCore:
         # per slot: previous nis_mean, its slow average, anomaly time [s], slow gyro-bias move, the
         # bias estimates at the start of the interval (gyro 3, magnetometer 3), and the sum and
         # count of the reference filter's interval MSEs, the learner's sum and the return so far (reward scales)
-        self._memory = np.zeros((self.n, 14))
+        self._memory = np.zeros((self.n, N_MEMORY))
+        self._post_args: tuple | None = None
         # the reference filters (rows n..2n-1) run the paper settings, or with reference
         # action_zero the settings action 0 maps to (mapped like a learner's, start-up hold included)
         self._ref_action_zero = self.use_reference and cfg.reward.reference == "action_zero"
@@ -214,39 +191,12 @@ class EnvCore:
         # ranges were validated with the config: the kernel writes the settings without re-checking them
         n = self.n  # learners are filter rows 0..n-1
         bf = self.bf
-        bad = map_actions(
-            a,
-            self._learned_rows,
-            self._act,
-            self._params,
-            bf.step,
-            self._hold_steps,
-            self._paper_params,
-            bf.gamma,
-            bf.chi2_threshold,
-            bf.mu,
-            bf.pf_param[:n],
-            self._mu_max,
-            bf.dt_s,
-            cfg_pf_threshold(self.cfg),
-        )
+        limits = (self._mu_max, bf.dt_s, cfg_pf_threshold(self.cfg))
+        out = (bf.gamma, bf.chi2_threshold, bf.mu, bf.pf_param[:n])
+        bad = map_actions(a, self._learned_rows, self._act, self._params, bf.step, self._hold_steps, self._paper_params, out, limits)
         if self._ref_action_zero:
-            map_actions(
-                self._zero_actions,
-                self._learned_rows,
-                self._act,
-                self._ref_params,
-                bf.step[n:],
-                self._hold_steps,
-                self._paper_params,
-                bf.gamma[n:],
-                bf.chi2_threshold[n:],
-                bf.mu[n:],
-                bf.pf_param[n:],
-                self._mu_max,
-                bf.dt_s,
-                cfg_pf_threshold(self.cfg),
-            )
+            out = (bf.gamma[n:], bf.chi2_threshold[n:], bf.mu[n:], bf.pf_param[n:])
+            map_actions(self._zero_actions, self._learned_rows, self._act, self._ref_params, bf.step[n:], self._hold_steps, self._paper_params, out, limits)
         if bad >= 0:
             env, j = divmod(bad, self.action_dim)
             where = f"env {env}, " if self.n > 1 else ""
@@ -275,58 +225,28 @@ class EnvCore:
         obs, _ = self._post(self._zero_stats, False)
         return obs
 
+    def _post_bundles(self) -> tuple:
+        """The post-processing's argument bundles: views of arrays that are only written in place
+        (built once; the numba call then only types them)."""
+        if self._post_args is None:
+            cfg, rw, tr, bf, p = self.cfg, self.cfg.reward, self.traj, self.bf, self.params
+            self._post_args = (
+                PostFilters(bf.P, bf.Q, bf.q_hat, bf.beta, bf.bm, bf.step, bf.diverged, bf.pf_state),
+                PostTruth(tr.q_BI_true, tr.gyro_bias_true_rad_s, tr.mag_bias_true_nT, tr.fault_mask, tr.mag_nT),
+                PostSettings(
+                    p["gamma"], p["chi2_threshold"], p["mu"], p["pf_threshold"], p["pf_cap_deg_h"], p["pf_refractory_s"], self._act, self.log_p0, self.log_q0
+                ),
+                PostReward(
+                    self.interval, cfg.scenario.dt_s, cfg.decision_interval_s, self._reward_kind, rw.clip_value, rw.harm_weight, rw.nees_weight,
+                    rw.mag_bias_weight, rw.divergence_penalty, self._hold_steps, rw.error_floor_deg, self._score_from, self._n_scored,
+                ),
+                PostOut(self._memory, self._obs_low, self._obs_high, self._obs, self._reward, self._info),
+            )
+        return self._post_args
+
     def _post(self, stats: np.ndarray, have_stats: bool):
-        cfg = self.cfg
-        rw = cfg.reward
-        tr = self.traj
-        post_step(
-            stats,
-            self.n,
-            have_stats,
-            self.use_reference,
-            self.bf.P,
-            self.bf.Q,
-            self.bf.q_hat,
-            self.bf.beta,
-            self.bf.bm,
-            self.bf.step,
-            self.bf.diverged,
-            tr.q_BI_true,
-            tr.gyro_bias_true_rad_s,
-            tr.mag_bias_true_nT,
-            tr.fault_mask,
-            tr.mag_nT,
-            self.params["gamma"],
-            self.params["chi2_threshold"],
-            self.params["mu"],
-            self.params["pf_threshold"],
-            self.params["pf_cap_deg_h"],
-            self.params["pf_refractory_s"],
-            self.bf.pf_state,
-            self._act,
-            self.log_p0,
-            self.log_q0,
-            float(self.n_samples),
-            self.interval,
-            cfg.scenario.dt_s,
-            rw.clip_value,
-            rw.harm_weight,
-            rw.nees_weight,
-            rw.mag_bias_weight,
-            rw.divergence_penalty,
-            self._memory,
-            self.cfg.decision_interval_s,
-            self._reward_kind,
-            self._hold_steps,
-            rw.error_floor_deg,
-            self._score_from,
-            self._n_scored,
-            self._obs_low,
-            self._obs_high,
-            self._obs,
-            self._reward,
-            self._info,
-        )
+        filters, truth, settings, reward, out = self._post_bundles()
+        post_step(self.n, have_stats, self.use_reference, stats, filters, truth, settings, reward, out)
         return self._obs.astype(np.float32), self._reward.copy()
 
     def info_dict(self, i: int | None = None) -> dict:

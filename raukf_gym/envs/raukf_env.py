@@ -14,8 +14,8 @@ from raukf_gym.envs.core import OBS_HIGH, OBS_LOW, OBS_SPEC, EnvCore
 
 def _obs_table() -> str:
     rows = ["| Num | Observation | Min | Max | Meaning and normalisation |", "|---|---|---|---|---|"]
-    for i, (name, lo, hi, doc) in enumerate(OBS_SPEC):
-        rows.append(f"| {i} | {name} | {lo:g} | {hi:g} | {doc} |")
+    for i, e in enumerate(OBS_SPEC):
+        rows.append(f"| {i} | {e.name} | {e.low:g} | {e.high:g} | {e.doc} |")
     return "\n    ".join(rows)
 
 

@@ -8,7 +8,10 @@ environment changes them every decision interval. A single filter is a batch of 
 
 from __future__ import annotations
 
+import os
+import threading
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +43,51 @@ VARIANT_LABELS = {
 }
 
 
+#: environment variable: threads a :meth:`BatchFilter.run` splits its batch over (campaign workers set 1)
+THREADS_ENV = "RAUKF_GYM_THREADS"
+#: below this many filter steps in a call (about 3 ms of work) the batch runs on the calling thread
+MIN_STEPS_PER_THREAD = 2000
+_pool: ThreadPoolExecutor | None = None
+_pool_lock = threading.Lock()
+
+
+def available_cores() -> int:
+    """The cores this process may run on (read once: a system call per kernel call would show)."""
+    global _cores
+    if _cores is None:
+        try:
+            _cores = len(os.sched_getaffinity(0))
+        except AttributeError:  # not Linux
+            _cores = os.cpu_count() or 1
+    return _cores
+
+
+_cores: int | None = None
+
+
+def filter_threads() -> int:
+    """Default number of threads of :meth:`BatchFilter.run`: ``$RAUKF_GYM_THREADS``, else every
+    core this process may use. Results do not depend on it: the filters of a batch are independent."""
+    text = os.environ.get(THREADS_ENV, "").strip()
+    if text:
+        try:
+            n = int(text)
+        except ValueError:
+            raise ValueError(f"{THREADS_ENV}={text!r} is not an integer; allowed: 1 or more") from None
+        if n < 1:
+            raise ValueError(f"{THREADS_ENV}={n} is out of range; allowed: 1 or more")
+        return n
+    return available_cores()
+
+
+def _thread_pool(n: int) -> ThreadPoolExecutor:
+    global _pool
+    with _pool_lock:
+        if _pool is None or _pool._max_workers < n:
+            _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="raukf-filter")
+        return _pool
+
+
 @dataclass
 class RunOutput:
     """What one :meth:`BatchFilter.run` call returns.
@@ -63,11 +111,16 @@ class BatchFilter:
     ``traj_idx`` (row of the trajectory the filter reads), ``pf_param (B, process_fault.N_PF_PARAM)``
     (process-fault response on/off, threshold, bump cap [rad/s], refractory [samples]).
     Fault-isolation memory: ``pf_state (B, process_fault.N_PF_STATE)``.
+    ``threads``: the batch is split over this many threads per :meth:`run` (None: :func:`filter_threads`).
     """
 
-    def __init__(self, n_filters: int, cfg: FilterConfig, dt_s: float):
+    def __init__(self, n_filters: int, cfg: FilterConfig, dt_s: float, threads: int | None = None):
         if n_filters < 1:
             raise ValueError(f"n_filters = {n_filters} must be >= 1")
+        if threads is not None and int(threads) < 1:
+            raise ValueError(f"threads = {threads} must be >= 1")
+        #: threads :meth:`run` splits the batch over (None: :func:`filter_threads` at each call)
+        self.threads = None if threads is None else int(threads)
         self.cfg = cfg
         self.dt_s = float(dt_s)
         B = int(n_filters)
@@ -103,6 +156,9 @@ class BatchFilter:
         self._empty3 = np.zeros((0, 1, 3))
         self._empty_bm = np.zeros((0, 3))
         self._no_rec = np.zeros((n_filters, 0, K.N_REC))
+        #: (lo, hi) -> the kernel's state and settings bundles of that chunk: views of the arrays
+        #: above, which are only ever written in place
+        self._bundles: dict[tuple[int, int], tuple] = {}
 
     # ------------------------------------------------------------------ set-up
     def reset(
@@ -202,7 +258,8 @@ class BatchFilter:
             self.pf_param[idx, col] = np.round(v * scale) if col == PF.PP_REFRACTORY else v * scale
     # ------------------------------------------------------------------ run
     def run(self, traj: Trajectory, n_steps: int, record: bool = False, truth: bool = True) -> RunOutput:
-        """Advance every filter by up to ``n_steps`` samples of its trajectory row (one compiled call).
+        """Advance every filter by up to ``n_steps`` samples of its trajectory row: one compiled call
+        per thread, each over a contiguous chunk of the batch (:attr:`threads`).
 
         ``truth=False`` hides the truth from the kernel (flight-like; error stats stay zero/NaN).
         """
@@ -214,41 +271,34 @@ class BatchFilter:
             qt, bt, bmt = traj.q_BI_true, traj.gyro_bias_true_rad_s, traj.mag_bias_true_nT
         else:
             qt, bt, bmt = self._empty4, self._empty3, self._empty_bm
-        code = K.run_batch(
-            self.q_hat,
-            self.beta,
-            self.bm,
-            self.P,
-            self.Q,
-            self.innov_buf,
-            self.innov_count,
-            self.step,
-            self.diverged,
-            self.counters,
-            self.traj_idx,
-            self.q_adapt,
-            self.r_adapt,
-            self.gamma,
-            self.chi2_threshold,
-            self.mu,
-            self.R,
-            self.pf_state,
-            self.pf_param,
-            self.pf_const,
-            float(self.cfg.sigma_point_lambda),
-            self.dt_s,
-            self.q_floor,
-            float(self.err_floor_deg),
-            traj.gyro_rad_s,
-            traj.mag_nT,
-            traj.b_ref_filter_I_nT,
-            qt,
-            bt,
-            bmt,
-            n_steps,
-            stats,
-            rec,
-        )
-        if code != 0:
+        data = K.Trajectories(traj.gyro_rad_s, traj.mag_nT, traj.b_ref_filter_I_nT, qt, bt, bmt)
+        threads = min(self.threads or filter_threads(), self.n, max(1, self.n * n_steps // MIN_STEPS_PER_THREAD))
+        if threads == 1:
+            codes = [self._run_chunk(0, self.n, data, n_steps, stats, rec)]
+        else:  # the kernel releases the GIL; each chunk has its own working arrays
+            if np.any((self.traj_idx < 0) | (self.traj_idx >= traj.n_traj)):  # no chunk may run if one cannot
+                raise ValueError(f"traj_idx out of range for {traj.n_traj} trajectories: {self.traj_idx}")
+            bounds = [self.n * i // threads for i in range(threads + 1)]
+            pool = _thread_pool(threads)
+            codes = list(pool.map(lambda i: self._run_chunk(bounds[i], bounds[i + 1], data, n_steps, stats, rec), range(threads)))
+        if min(codes) != 0:  # the kernel ran nothing: a row out of range
             raise ValueError(f"traj_idx out of range for {traj.n_traj} trajectories: {self.traj_idx}")
         return RunOutput(stats=stats, rec=rec if record else None, steps=self.step - before)
+
+    def _run_chunk(self, lo: int, hi: int, data, n_steps: int, stats: np.ndarray, rec: np.ndarray) -> int:
+        """Filters ``lo:hi`` through the kernel (views, no copies; the bundles are built once per chunk)."""
+        bundles = self._bundles.get((lo, hi))
+        if bundles is None:
+            c = slice(lo, hi)
+            state = K.FilterState(
+                self.q_hat[c], self.beta[c], self.bm[c], self.P[c], self.Q[c], self.innov_buf[c], self.innov_count[c],
+                self.step[c], self.diverged[c], self.counters[c], self.pf_state[c],
+            )
+            settings = K.FilterSettings(
+                self.traj_idx[c], self.q_adapt[c], self.r_adapt[c], self.gamma[c], self.chi2_threshold[c], self.mu[c], self.R[c], self.pf_param[c]
+            )
+            bundles = self._bundles[(lo, hi)] = (state, settings)
+        consts = K.FilterConstants(float(self.cfg.sigma_point_lambda), self.dt_s, self.q_floor, float(self.err_floor_deg), self.pf_const)
+        if lo == 0 and hi == self.n:
+            return K.run_batch(bundles[0], bundles[1], consts, data, n_steps, stats, rec)
+        return K.run_batch(bundles[0], bundles[1], consts, data, n_steps, stats[lo:hi], rec[lo:hi])

@@ -25,6 +25,19 @@ the magnetometer reading at t_k+1:
    the gyro-bias block of P. Filters with the response off are not changed by it.
 
 A dropped magnetometer sample (any NaN) skips 6-7: the state is the prediction.
+
+Layout: :func:`run_batch` takes four named bundles (:data:`FilterState`, :data:`FilterSettings`,
+:data:`FilterConstants`, :data:`Trajectories`) and runs :func:`_run_filter` per filter, whose step
+calls one named stage per line of the list above (``_sigma_spread``, ``_sigma_biases``,
+``_sigma_attitudes``, ``_propagate_attitudes``, ``_point_errors``, ``_predicted_state``,
+``_predicted_measurement``, ``_fault_test``, ``_isolation_terms``, ``_r_scale_factors``,
+``_scaled_innovation_cov``, ``_update``, ``_reset_attitude``/``_commit``, ``_adapt_q``,
+``pf_step``, then the statistics and records). The stages are inlined; ``_run_filter`` is
+compiled without reference counting (``_nrt=False``: its working arrays come from
+:func:`_scratch`, and the views of a filter's rows are made once per call), which is what keeps
+the split stages as fast as one long function. The batch axis is outer: each filter runs all its
+steps before the next (no SIMD across filters); :class:`raukf_gym.filter.batch.BatchFilter`
+splits a batch over threads (``RAUKF_GYM_THREADS``), and results do not depend on how.
 Guards: P is symmetrised; a failed Cholesky is retried with a relative diagonal jitter (counted);
 a step that still fails, or produces a non-finite state, marks that filter diverged and leaves its
 last good state in place. Nothing raises inside the batch.
@@ -32,10 +45,26 @@ last good state in place. Nothing raises inside the batch.
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
 
-from raukf_gym.filter.process_fault import N_PF_OUT, PO_BUMP, PO_FIRED, PO_LOCKED, PO_R, PO_Z, PO_ZP_MAX, pf_measurement_terms, pf_step
+from raukf_gym.filter.process_fault import (
+    CNT_PF_BUMPS,
+    CNT_PF_FIRED,
+    CNT_PF_LOCKED,
+    N_PF_OUT,
+    N_TERMS,
+    PO_BUMP,
+    PO_FIRED,
+    PO_LOCKED,
+    PO_R,
+    PO_Z,
+    PO_ZP_MAX,
+    pf_measurement_terms,
+    pf_step,
+)
 from raukf_gym.quaternion import (
     error_rotation_vector,
     grp_to_quat,
@@ -57,10 +86,9 @@ CNT_UPDATES = 4  # measurement updates
 CNT_SKIPPED = 5  # dropped (NaN) measurements
 CNT_Q_STEPS = 6  # Q-adaptation steps
 CNT_R_SCALED = 7  # steps with R scaled (R-adaptation active and fault detected)
-CNT_PF_FIRED = 8  # process-fault detections
-CNT_PF_BUMPS = 9  # gyro-bias covariance bumps applied (response on)
-CNT_PF_LOCKED = 10  # steps in a measurement-fault lockout
+# CNT_PF_FIRED = 8, CNT_PF_BUMPS = 9, CNT_PF_LOCKED = 10: process_fault's counters
 N_COUNTERS = 11
+assert (CNT_PF_FIRED, CNT_PF_BUMPS, CNT_PF_LOCKED) == (8, 9, 10)
 
 # stats[b, :] (per call; what the environment observes and rewards)
 ST_STEPS = 0
@@ -244,504 +272,573 @@ def _adapt_q(Q, Pm, Pp, dx, gamma, q_floor, counters, b):
     counters[b, CNT_Q_STEPS] += 1
 
 
-# Reassociation lets LLVM vectorise the sigma-point sums; NaN/inf semantics are kept (no
-# 'nnan'/'ninf'), because the guards test for them.
-FAST = {"contract", "reassoc", "arcp", "nsz"}
+# No fastmath: with reassociation or contraction allowed, the result of a sum depended on how LLVM
+# compiled the code around it (a fresh compile and a cached one differed in the last digits, and a
+# filter that loses track amplifies that to a different trajectory); IEEE order costs 4 % here.
+
+#: the filters' state, modified in place (B filters; see run_batch)
+FilterState = namedtuple("FilterState", "q_hat beta bm P Q innov_buf innov_count step diverged counters pf_state")
+#: per-filter settings, may change between calls
+FilterSettings = namedtuple("FilterSettings", "traj_idx q_adapt r_adapt gamma chi2_threshold mu R pf_param")
+#: fixed for a call: sigma-point spread lambda, sample time [s], Q floors, log-error floor [deg],
+#: the process-fault constants
+FilterConstants = namedtuple("FilterConstants", "lam dt q_floor err_floor_deg pf_const")
+#: the trajectories the filters read, and their truth (first dimension 0: no truth)
+Trajectories = namedtuple("Trajectories", "gyro mag b_ref q_true beta_true bm_true")
+
+# work arrays of the R-scaling path (eqs. 5-6; only on fault steps): w3 (N_W3, 3), w33 (N_W33, 3, 3)
+W3_COL = 0  # a unit column
+W3_TMP = 1  # R^-1 times it
+N_W3 = 2
+W33_C = 0  # the innovation window's sample covariance
+W33_R = 1  # R before its factorisation
+W33_LR = 2  # its Cholesky factor
+W33_RINV = 3  # R^-1
+N_W33 = 4
 
 
-@njit(cache=True, fastmath=FAST, nogil=True)
-def run_batch(
-    q_hat,
-    beta,
-    bm,
-    P,
-    Q,
-    innov_buf,
-    innov_count,
-    step,
-    diverged,
-    counters,
-    traj_idx,
-    q_adapt,
-    r_adapt,
-    gamma,
-    chi2_threshold,
-    mu,
-    R,
-    pf_state,
-    pf_param,
-    pf_const,
-    lam,
-    dt,
-    q_floor,
-    err_floor_deg,
-    gyro,
-    mag,
-    b_ref,
-    q_true,
-    beta_true,
-    bm_true,
-    n_steps,
-    stats,
-    rec,
-):
+@njit(cache=True, inline="always")
+def _sigma_spread(M, L, c, P_b, Q_b, counters, b):
+    """Step 1: ``L = chol((n + lambda)(P + Q))`` with P symmetrised. False if it fails."""
+    n = N_STATE
+    for i in range(n):
+        for j in range(i + 1):
+            v = c * (0.5 * (P_b[i, j] + P_b[j, i]) + Q_b[i, j])
+            M[i, j] = v
+            M[j, i] = v
+    return _chol_jitter(M, L, n, counters, b)
+
+
+@njit(cache=True, inline="always")
+def _sigma_biases(L, chi, beta_b, bm_b):
+    """Step 1b: the bias rows of the sigma points ``chi_0 = x_hat``, ``chi_{i, i+n} = x_hat +- L e_i``."""
+    n = N_STATE
+    for i in range(3):
+        chi[3 + i, 0] = beta_b[i]
+        chi[6 + i, 0] = bm_b[i]
+    for ci in range(n):
+        for i in range(3):
+            chi[3 + i, 1 + ci] = beta_b[i] + L[3 + i, ci]
+            chi[6 + i, 1 + ci] = bm_b[i] + L[6 + i, ci]
+            chi[3 + i, 1 + n + ci] = beta_b[i] - L[3 + i, ci]
+            chi[6 + i, 1 + n + ci] = bm_b[i] - L[6 + i, ci]
+
+
+@njit(cache=True, inline="always")
+def _sigma_attitudes(L, qh, qs, dq, dp, qb):
+    """Step 2: ``qs[p] = dq(dp_p) (x) q_hat``. L is lower triangular: columns 3-8 have no attitude
+    entries, so those points keep q_hat (skipping that work changes no bit of the result)."""
+    n = N_STATE
+    for p in range(N_SIGMA):
+        ci = (p - 1) % n
+        if p > 0 and ci < 3:
+            sgn = 1.0 if p <= n else -1.0
+            for i in range(3):
+                dp[i] = sgn * L[i, ci]
+            grp_to_quat(dp, dq)
+            quat_mult(dq, qh, qb)
+            for i in range(4):
+                qs[p, i] = qb[i]
+        else:
+            for i in range(4):
+                qs[p, i] = qh[i]
+
+
+@njit(cache=True, inline="always")
+def _propagate_attitudes(chi, qs, gyro_t, k, dt, qa, qb, qrot0, rate, dq):
+    """Step 3: ``q_p+ = Omega(w_meas - beta_p) q_p`` over [t_k, t_k+1]. Columns 6-8 of L have no
+    gyro-bias entries: those points share the mean point's rate and rotation ``qrot0``."""
+    n = N_STATE
+    for p in range(N_SIGMA):
+        for i in range(4):
+            qa[i] = qs[p, i]
+        ci = (p - 1) % n
+        if p == 0:
+            for i in range(3):
+                rate[i] = gyro_t[k, i] - chi[3 + i, p]
+            _rotation_quat(rate, dt, qrot0)
+            quat_mult(qrot0, qa, dq)
+        elif ci < 6:
+            for i in range(3):
+                rate[i] = gyro_t[k, i] - chi[3 + i, p]
+            _rotation_quat(rate, dt, qb)
+            quat_mult(qb, qa, dq)
+        else:
+            quat_mult(qrot0, qa, dq)
+        for i in range(4):
+            qs[p, i] = dq[i]
+
+
+@njit(cache=True, inline="always")
+def _point_errors(chi, qs, q0p, qa, dq, dp):
+    """Step 4a: the attitude rows of the propagated points, ``dp_p+ = grp(q_p+ (x) (q_0+)^-1)``."""
+    n = N_STATE
+    for i in range(4):
+        q0p[i] = qs[0, i]
+    for p in range(N_SIGMA):
+        if p == 0 or (p - 1) % n >= 6:  # same attitude as the mean point: dp = 0 exactly
+            chi[0, p] = 0.0
+            chi[1, p] = 0.0
+            chi[2, p] = 0.0
+        else:
+            for i in range(4):
+                qa[i] = qs[p, i]
+            quat_mult_conj(qa, q0p, dq)
+            quat_to_grp(dq, dp)
+            chi[0, p] = dp[0]
+            chi[1, p] = dp[1]
+            chi[2, p] = dp[2]
+
+
+@njit(cache=True, inline="always")
+def _predicted_state(chi, Wv, Q_b, xm, D, Dw, Pm):
+    """Step 4b: ``x- = sum W chi+``, deviations ``D`` (``Dw = W D``), ``P- = sum W (.)(.)^T + Q``."""
+    n = N_STATE
+    for i in range(n):
+        v = 0.0
+        for p in range(N_SIGMA):
+            v += Wv[p] * chi[i, p]
+        xm[i] = v
+    for i in range(n):
+        for p in range(N_SIGMA):
+            d = chi[i, p] - xm[i]
+            D[i, p] = d
+            Dw[i, p] = Wv[p] * d
+    for i in range(n):
+        for j in range(i + 1):
+            v = Q_b[i, j]
+            for p in range(N_SIGMA):
+                v += Dw[i, p] * D[j, p]
+            Pm[i, j] = v
+            Pm[j, i] = v
+
+
+@njit(cache=True, inline="always")
+def _predicted_measurement(qs, chi, Wv, Dw, bref, ys, ym, DY, Pyy, Pxy):
+    """Step 5: ``y_p = A(q_p+) b_ref + b_m,p``, their mean ``ym``, ``P_yy`` and ``P_xy`` (without R)."""
+    bx, by, bz = bref[0], bref[1], bref[2]
+    for p in range(N_SIGMA):
+        q1, q2, q3, q4 = qs[p, 0], qs[p, 1], qs[p, 2], qs[p, 3]
+        d = q4 * q4 - (q1 * q1 + q2 * q2 + q3 * q3)
+        rvv = q1 * bx + q2 * by + q3 * bz
+        cx = q2 * bz - q3 * by
+        cy = q3 * bx - q1 * bz
+        cz = q1 * by - q2 * bx
+        ys[0, p] = d * bx + 2.0 * rvv * q1 - 2.0 * q4 * cx + chi[6, p]
+        ys[1, p] = d * by + 2.0 * rvv * q2 - 2.0 * q4 * cy + chi[7, p]
+        ys[2, p] = d * bz + 2.0 * rvv * q3 - 2.0 * q4 * cz + chi[8, p]
+    for i in range(3):
+        v = 0.0
+        for p in range(N_SIGMA):
+            v += Wv[p] * ys[i, p]
+        ym[i] = v
+    for i in range(3):
+        for p in range(N_SIGMA):
+            DY[i, p] = ys[i, p] - ym[i]
+    for i in range(3):
+        for j in range(i + 1):
+            v = 0.0
+            for p in range(N_SIGMA):
+                v += Wv[p] * DY[i, p] * DY[j, p]
+            Pyy[i, j] = v
+            Pyy[j, i] = v
+    for i in range(N_STATE):
+        for j in range(3):
+            v = 0.0
+            for p in range(N_SIGMA):
+                v += Dw[i, p] * DY[j, p]
+            Pxy[i, j] = v
+
+
+@njit(cache=True, inline="always")
+def _fault_test(Pyy, R_b, e, S, Ls, nu, counters, b):
+    """Step 6: ``S = P_yy + R`` (nominal R), its factor ``Ls``, ``nu = Ls^-1 e`` and the NIS
+    ``beta_k = e^T S^-1 e`` (eq. 9). Returns (ok, NIS)."""
+    for i in range(3):
+        for j in range(3):
+            S[i, j] = Pyy[i, j] + R_b[i, j]
+    if not _chol_jitter(S, Ls, 3, counters, b):
+        return False, np.nan
+    _whiten3(Ls, e, nu)
+    return True, nu[0] * nu[0] + nu[1] * nu[1] + nu[2] * nu[2]
+
+
+@njit(cache=True, inline="always")
+def _isolation_terms(y, ym, bm_b, bref, e, S, Ls, SinvN, terms):
+    """Step 8a: the perpendicular score and information of ``H = [b x]`` with the nominal S
+    (``b = y_hat - b_m_hat``) into ``terms``; returns the normalised magnitude residual
+    ``r = (|y - b_m_hat| - |B_ref|) / sqrt(u^T S u)``."""
+    f0 = ym[0] - bm_b[0]
+    f1 = ym[1] - bm_b[1]
+    f2 = ym[2] - bm_b[2]
+    _inverse3_from_chol(Ls, SinvN)
+    pf_measurement_terms(f0, f1, f2, SinvN, e, terms)
+    fn = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    ux, uy, uz = f0 / fn, f1 / fn, f2 / fn
+    uSu = (
+        ux * (S[0, 0] * ux + S[0, 1] * uy + S[0, 2] * uz)
+        + uy * (S[1, 0] * ux + S[1, 1] * uy + S[1, 2] * uz)
+        + uz * (S[2, 0] * ux + S[2, 1] * uy + S[2, 2] * uz)
+    )
+    m0 = y[0] - bm_b[0]
+    m1 = y[1] - bm_b[1]
+    m2 = y[2] - bm_b[2]
+    bx, by, bz = bref[0], bref[1], bref[2]
+    return (np.sqrt(m0 * m0 + m1 * m1 + m2 * m2) - np.sqrt(bx * bx + by * by + bz * bz)) / np.sqrt(uSu)
+
+
+@njit(cache=True, inline="always")
+def _push_innovation(innov_buf_b, innov_count, b, e):
+    """Append ``e`` to filter b's ring buffer of innovations (the R-scaling window)."""
+    slot = innov_count[b] % innov_buf_b.shape[0]
+    for i in range(3):
+        innov_buf_b[slot, i] = e[i]
+    innov_count[b] += 1
+
+
+@njit(cache=True, inline="always")
+def _r_scale_factors(innov_buf_b, count, mu_b, Pyy, R_b, r_scale, w3, w33):
+    """Eqs. 5-6: ``S_R = ((1/mu) sum e e^T - P_yy) R^-1`` over the last ``mu`` innovations,
+    ``r_scale = diag(S*) = max(1, S_R,ii)``. False if R is not PD."""
+    mu_max = innov_buf_b.shape[0]
+    m = mu_b if count >= mu_b else count
+    C3, Rc, Lr, Rinv = w33[W33_C], w33[W33_R], w33[W33_LR], w33[W33_RINV]
+    col, tmp3 = w3[W3_COL], w3[W3_TMP]
+    for i in range(3):
+        for j in range(3):
+            C3[i, j] = 0.0
+    for r in range(m):
+        sl = (count - 1 - r) % mu_max
+        for i in range(3):
+            for j in range(3):
+                C3[i, j] += innov_buf_b[sl, i] * innov_buf_b[sl, j]
+    for i in range(3):
+        for j in range(3):
+            C3[i, j] = C3[i, j] / m - Pyy[i, j]
+    # R^-1 through its Cholesky factor, column by column
+    for i in range(3):
+        for j in range(3):
+            Rc[i, j] = R_b[i, j]
+    if not _chol(Rc, Lr, 3):
+        return False
+    for j in range(3):
+        for i in range(3):
+            col[i] = 1.0 if i == j else 0.0
+        _solve3(Lr, col, tmp3)
+        for i in range(3):
+            Rinv[i, j] = tmp3[i]
+    for i in range(3):
+        v = 0.0
+        for j in range(3):
+            v += C3[i, j] * Rinv[j, i]
+        r_scale[i] = v if v > 1.0 else 1.0
+    return True
+
+
+@njit(cache=True, inline="always")
+def _scaled_innovation_cov(Pyy, R_b, r_scale, Reff, S, Ls, counters, b):
+    """Eq. 7: ``R_eff = S* R`` (as ``S*^1/2 R S*^1/2``: equal for a diagonal R, and symmetric) and
+    ``S = P_yy + R_eff`` with its factor ``Ls``. False if that factorisation fails."""
+    for i in range(3):
+        for j in range(3):
+            Reff[i, j] = np.sqrt(r_scale[i] * r_scale[j]) * R_b[i, j]
+    for i in range(3):
+        for j in range(3):
+            S[i, j] = Pyy[i, j] + Reff[i, j]
+    if not _chol_jitter(S, Ls, 3, counters, b):
+        return False
+    counters[b, CNT_R_SCALED] += 1
+    return True
+
+
+@njit(cache=True, inline="always")
+def _update(Ls, Pxy, e, Sinv, gain, dx, xm, Pm, Pp):
+    """Gain ``K = P_xy S^-1`` (eq. 8), ``dx = K e``, ``x+ = x- + dx``, ``P+ = P- - K S K^T``
+    (as ``P- - (P_xy K^T + K P_xy^T) / 2``, symmetric)."""
+    n = N_STATE
+    _inverse3_from_chol(Ls, Sinv)
+    for i in range(n):
+        for j in range(3):
+            gain[i, j] = Pxy[i, 0] * Sinv[0, j] + Pxy[i, 1] * Sinv[1, j] + Pxy[i, 2] * Sinv[2, j]
+    for i in range(n):
+        dx[i] = gain[i, 0] * e[0] + gain[i, 1] * e[1] + gain[i, 2] * e[2]
+    for i in range(n):
+        for j in range(i + 1):
+            v = 0.5 * (
+                Pxy[i, 0] * gain[j, 0] + Pxy[i, 1] * gain[j, 1] + Pxy[i, 2] * gain[j, 2] + Pxy[j, 0] * gain[i, 0] + Pxy[j, 1] * gain[i, 1] + Pxy[j, 2] * gain[i, 2]
+            )
+            Pp[i, j] = Pm[i, j] - v
+            Pp[j, i] = Pp[i, j]
+    for i in range(n):
+        xm[i] += dx[i]
+
+
+@njit(cache=True, inline="always")
+def _keep_prediction(Pm, dx, Pp):
+    """A dropped sample: no correction, ``P+ = P-``."""
+    for i in range(N_STATE):
+        dx[i] = 0.0
+        for j in range(N_STATE):
+            Pp[i, j] = Pm[i, j]
+
+
+@njit(cache=True, inline="always")
+def _reset_attitude(xm, q0p, dp, dq, qnew):
+    """Step 7a: ``q_new = dq(dp+) (x) q_0+`` (unnormalised); returns its norm."""
+    dp[0] = xm[0]
+    dp[1] = xm[1]
+    dp[2] = xm[2]
+    grp_to_quat(dp, dq)
+    quat_mult(dq, q0p, qnew)
+    return np.sqrt(qnew[0] ** 2 + qnew[1] ** 2 + qnew[2] ** 2 + qnew[3] ** 2)
+
+
+@njit(cache=True, inline="always")
+def _commit(xm, Pp, qnew, qn, qh, q_hat_b, beta_b, bm_b, P_b):
+    """Write the new state of one filter after checking it. False (nothing written) if it is not
+    finite or P+ lost a positive diagonal."""
+    n = N_STATE
+    ok = np.isfinite(qn) and qn > 0.0
+    for i in range(n):
+        if not (np.isfinite(xm[i]) and Pp[i, i] > 0.0 and np.isfinite(Pp[i, i])):
+            ok = False
+    if not ok:
+        return False
+    for i in range(4):
+        q_hat_b[i] = qnew[i] / qn
+        qh[i] = q_hat_b[i]
+    for i in range(3):
+        beta_b[i] = xm[3 + i]
+        bm_b[i] = xm[6 + i]
+    for i in range(n):
+        for j in range(n):
+            P_b[i, j] = Pp[i, j]
+    return True
+
+
+@njit(cache=True, inline="always")
+def _flight_stats(stats_b, have_meas, nis, fault, nu, y, r_mag, pfo):
+    """Add one step to the per-call statistics that need no truth (what the environment observes)."""
+    stats_b[ST_STEPS] += 1.0
+    if have_meas:
+        stats_b[ST_UPDATES] += 1.0
+        stats_b[ST_NIS_SUM] += nis
+        if nis > stats_b[ST_NIS_MAX]:
+            stats_b[ST_NIS_MAX] = nis
+        if fault:
+            stats_b[ST_FLAGGED] += 1.0
+        for i in range(3):
+            stats_b[ST_NU_SUM + i] += nu[i]
+            stats_b[ST_NU_SQ + i] += nu[i] * nu[i]
+        stats_b[ST_BMAG_SUM] += np.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
+        stats_b[ST_R_SUM] += r_mag
+        stats_b[ST_R_SQ] += r_mag * r_mag
+    for i in range(3):
+        if pfo[PO_Z + i] > stats_b[ST_PF_Z_MAX + i]:
+            stats_b[ST_PF_Z_MAX + i] = pfo[PO_Z + i]
+    if pfo[PO_ZP_MAX] > stats_b[ST_PF_ZP_MAX]:
+        stats_b[ST_PF_ZP_MAX] = pfo[PO_ZP_MAX]
+    stats_b[ST_PF_FIRED] += pfo[PO_FIRED]
+    stats_b[ST_PF_LOCKED] += pfo[PO_LOCKED]
+    if pfo[PO_BUMP] > stats_b[ST_PF_BUMP_MAX]:
+        stats_b[ST_PF_BUMP_MAX] = pfo[PO_BUMP]
+
+
+@njit(cache=True, inline="always")
+def _nees(qt, qh, P_b, dq, dp, tmp3, C3, Lr):
+    """Attitude NEES: the true error state dp (``q_true = dq(dp) (x) q_hat``) against P's attitude block."""
+    quat_mult_conj(qt, qh, dq)
+    quat_to_grp(dq, dp)
+    for i in range(3):
+        for j in range(3):
+            C3[i, j] = P_b[i, j]
+    if _chol(C3, Lr, 3):
+        _whiten3(Lr, dp, tmp3)
+        return tmp3[0] ** 2 + tmp3[1] ** 2 + tmp3[2] ** 2
+    return np.nan
+
+
+@njit(cache=True, inline="always")
+def _truth_stats(stats_b, err_deg, nees, err_floor_deg, beta_b, bm_b, truth_t, k1):
+    """Add one step's truth statistics (rewards and metrics only; never fed back). ``truth_t``:
+    (q_true, beta_true, bm_true) of the filter's trajectory row, each with a leading axis of 1."""
+    beta_true_t, bm_true_t = truth_t[1], truth_t[2]
+    stats_b[ST_ERR_SQ_SUM] += err_deg * err_deg
+    if err_deg > stats_b[ST_ERR_MAX]:
+        stats_b[ST_ERR_MAX] = err_deg
+    stats_b[ST_LOG_ERR_SUM] += np.log10(max(err_deg, err_floor_deg))
+    eb = 0.0
+    eg = 0.0
+    for i in range(3):
+        eb += (bm_b[i] - bm_true_t[0, i]) ** 2
+        eg += (beta_b[i] - beta_true_t[0, k1, i]) ** 2
+    stats_b[ST_MB_ERR_SQ_SUM] += eb
+    stats_b[ST_GB_ERR_SQ_SUM] += eg
+    stats_b[ST_NEES_SUM] += nees
+
+
+@njit(cache=True, inline="always")
+def _record_truth(rb, err_deg, nees, rv, beta_b, bm_b, truth_t, k1):
+    """The truth columns of one record row (``REC_ERR`` to ``REC_MB_ERR``, ``REC_NEES``)."""
+    beta_true_t, bm_true_t = truth_t[1], truth_t[2]
+    rb[REC_ERR] = err_deg
+    rb[REC_NEES] = nees
+    for i in range(3):
+        rb[REC_RPY + i] = np.degrees(rv[i])
+        rb[REC_GB_ERR + i] = beta_b[i] - beta_true_t[0, k1, i]
+        rb[REC_MB_ERR + i] = bm_b[i] - bm_true_t[0, i]
+
+
+@njit(cache=True, inline="always")
+def _record_filter(rb, e, nis, fault, r_scale, Q_b, P_b, pfo):
+    """The filter columns of one record row (innovation, tests, Q, P, R scaling, fault isolation)."""
+    for i in range(3):
+        rb[REC_INNOV + i] = e[i]
+        rb[REC_RSCALE + i] = r_scale[i]
+        rb[REC_QCROSS + i] = Q_b[i, i + 3]
+    rb[REC_NIS] = nis
+    rb[REC_FAULT] = 1.0 if fault else 0.0
+    for i in range(N_STATE):
+        rb[REC_QDIAG + i] = Q_b[i, i]
+        rb[REC_PDIAG + i] = P_b[i, i]
+    for i in range(3):
+        rb[REC_PF_Z + i] = pfo[PO_Z + i]
+    rb[REC_PF_ZP] = pfo[PO_ZP_MAX]
+    rb[REC_R] = pfo[PO_R]
+    rb[REC_PF_FIRED] = pfo[PO_FIRED]
+    rb[REC_PF_LOCKED] = pfo[PO_LOCKED]
+    rb[REC_PF_BUMP] = pfo[PO_BUMP]
+
+
+@njit(cache=True)
+def _scratch(lam):
+    """The working arrays of one filter step (shared by the filters of a call, run one after another)."""
+    n = N_STATE
+    M, L, Pm, Pp = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+    chi, D, Dw = np.empty((n, N_SIGMA)), np.empty((n, N_SIGMA)), np.empty((n, N_SIGMA))  # [state, point]: contiguous point sums
+    qs, ys, DY = np.empty((N_SIGMA, 4)), np.empty((3, N_SIGMA)), np.empty((3, N_SIGMA))
+    xm, dx, Pxy, gain = np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+    Pyy, S, Ls, Sinv, SinvN, Reff = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    ym, e, nu, y, bref, r_scale, rv = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.ones(3), np.empty(3)
+    qh, q0p, dq, qa, qb, qrot0, qnew, qt = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    dp, rate, tmp3, C3, Lr = np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty((3, 3))
+    w3, w33, terms, pfo = np.empty((N_W3, 3)), np.empty((N_W33, 3, 3)), np.zeros(N_TERMS), np.zeros(N_PF_OUT)
+    Wv = np.full(N_SIGMA, 0.5 / (n + lam))
+    Wv[0] = lam / (n + lam)
+    return (M, L, Pm, Pp, chi, D, Dw, qs, ys, DY, xm, dx, Pxy, gain, Pyy, S, Ls, Sinv, SinvN, Reff, ym, e, nu, y, bref, r_scale, rv,
+            qh, q0p, dq, qa, qb, qrot0, qnew, qt, dp, rate, tmp3, C3, Lr, w3, w33, terms, pfo, Wv)
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _run_filter(b, st, se, cn, tr, n_steps, stats_b, rec_b, scr):
+    """Filter b of the batch over up to ``n_steps`` samples: propagate (1-4), fault test (5-6),
+    R scaling, update, Q adaptation (7), process-fault response (8), statistics and records.
+    Views of the filter's rows are made once here, not per step (each costs reference counting)."""
+    n = N_STATE
+    t = se.traj_idx[b]
+    q_hat_b, beta_b, bm_b, P_b, Q_b = st.q_hat[b], st.beta[b], st.bm[b], st.P[b], st.Q[b]
+    innov_buf_b, pf_state_b, counters_b, R_b, pf_param_b = st.innov_buf[b], st.pf_state[b], st.counters[b], se.R[b], se.pf_param[b]
+    gyro_t, mag_t, bref_t = tr.gyro[t], tr.mag[t], tr.b_ref[t]
+    truth_t = (tr.q_true[t : t + 1], tr.beta_true[t : t + 1], tr.bm_true[t : t + 1])  # leading axis 0: no truth
+    has_truth = truth_t[0].shape[0] > 0
+    counters, innov_count, step = st.counters, st.innov_count, st.step
+    (M, L, Pm, Pp, chi, D, Dw, qs, ys, DY, xm, dx, Pxy, gain, Pyy, S, Ls, Sinv, SinvN, Reff, ym, e, nu, y, bref, r_scale, rv,
+     qh, q0p, dq, qa, qb, qrot0, qnew, qt, dp, rate, tmp3, C3, Lr, w3, w33, terms, pfo, Wv) = scr
+    mu_b = min(max(se.mu[b], 1), innov_buf_b.shape[0])
+    for i in range(4):
+        qh[i] = q_hat_b[i]
+    for it in range(n_steps):
+        k = step[b]
+        if k >= gyro_t.shape[0]:
+            break
+        ok = _sigma_spread(M, L, n + cn.lam, P_b, Q_b, counters, b)
+        if ok:
+            _sigma_biases(L, chi, beta_b, bm_b)
+            _sigma_attitudes(L, qh, qs, dq, dp, qb)
+            _propagate_attitudes(chi, qs, gyro_t, k, cn.dt, qa, qb, qrot0, rate, dq)
+            _point_errors(chi, qs, q0p, qa, dq, dp)
+            _predicted_state(chi, Wv, Q_b, xm, D, Dw, Pm)
+        k1 = k + 1
+        for i in range(3):
+            y[i] = mag_t[k1, i]
+            bref[i] = bref_t[k1, i]
+            r_scale[i] = 1.0
+            e[i] = np.nan
+        have_meas = np.isfinite(y[0]) and np.isfinite(y[1]) and np.isfinite(y[2])
+        nis, fault, r_mag = np.nan, False, np.nan
+        if ok and have_meas:  # a dropped sample keeps the prediction
+            _predicted_measurement(qs, chi, Wv, Dw, bref, ys, ym, DY, Pyy, Pxy)
+            for i in range(3):
+                e[i] = y[i] - ym[i]
+            ok, nis = _fault_test(Pyy, R_b, e, S, Ls, nu, counters, b)
+            fault = nis > se.chi2_threshold[b]
+            if ok:
+                r_mag = _isolation_terms(y, ym, bm_b, bref, e, S, Ls, SinvN, terms)
+                _push_innovation(innov_buf_b, innov_count, b, e)
+            if ok and se.r_adapt[b] and fault:
+                ok = _r_scale_factors(innov_buf_b, innov_count[b], mu_b, Pyy, R_b, r_scale, w3, w33)
+                ok = ok and _scaled_innovation_cov(Pyy, R_b, r_scale, Reff, S, Ls, counters, b)
+            if ok:
+                _update(Ls, Pxy, e, Sinv, gain, dx, xm, Pm, Pp)
+        elif ok:
+            _keep_prediction(Pm, dx, Pp)
+        if not (ok and _commit(xm, Pp, qnew, _reset_attitude(xm, q0p, dp, dq, qnew), qh, q_hat_b, beta_b, bm_b, P_b)):
+            st.diverged[b] = True  # the last good state stays
+            break
+        if have_meas:
+            counters[b, CNT_UPDATES] += 1
+            counters[b, CNT_FAULT] += 1 if fault else 0
+            if se.q_adapt[b]:
+                _adapt_q(Q_b, Pm, Pp, dx, se.gamma[b], cn.q_floor, counters, b)
+        else:
+            counters[b, CNT_SKIPPED] += 1
+        pf_step(pf_state_b, pf_param_b, cn.pf_const, k1, have_meas, r_mag, terms, dx, P_b, counters_b, pfo)
+        step[b] = k1
+        _flight_stats(stats_b, have_meas, nis, fault, nu, y, r_mag, pfo)
+        err_deg, nees = np.nan, np.nan
+        if has_truth:
+            for i in range(4):
+                qt[i] = truth_t[0][0, k1, i]
+            err_deg = np.degrees(error_rotation_vector(qh, qt, rv))
+            nees = _nees(qt, qh, P_b, dq, dp, tmp3, C3, Lr)
+            _truth_stats(stats_b, err_deg, nees, cn.err_floor_deg, beta_b, bm_b, truth_t, k1)
+            if rec_b.shape[0] > 0:
+                _record_truth(rec_b[it], err_deg, nees, rv, beta_b, bm_b, truth_t, k1)
+        if rec_b.shape[0] > 0:
+            _record_filter(rec_b[it], e, nis, fault, r_scale, Q_b, P_b, pfo)
+
+
+@njit(cache=True, nogil=True)
+def run_batch(st, se, cn, tr, n_steps, stats, rec):
     """Advance every filter by up to ``n_steps`` samples (fewer at the end of its trajectory).
 
-    State, modified in place (B filters):
-        q_hat (B, 4), beta (B, 3) [rad/s], bm (B, 3) [nT], P (B, 9, 9), Q (B, 9, 9),
-        innov_buf (B, mu_max, 3) [nT] ring buffer of innovations, innov_count (B,) innovations seen,
-        step (B,) next sample index, diverged (B,) bool, counters (B, N_COUNTERS) int64.
-    Per-filter settings (may change between calls):
-        traj_idx (B,) row of the trajectory arrays, q_adapt (B,) bool, r_adapt (B,) bool,
-        gamma (B,) in (0, 1], chi2_threshold (B,), mu (B,) window length <= mu_max,
-        R (B, 3, 3) [nT^2] nominal measurement noise,
-        pf_state (B, N_PF_STATE) the fault-isolation memory, pf_param (B, N_PF_PARAM) its settings
-        (response on/off, threshold, bump cap, refractory time), pf_const (N_PF_CONST,) its constants
-        (:mod:`raukf_gym.filter.process_fault`).
-    Constants: lam (sigma-point spread lambda), dt [s], q_floor (3,) floors of the diagonal Q
-        blocks [rad^2, (rad/s)^2, nT^2], err_floor_deg: errors below it count as it in the
-        log-error statistic.
-    Data (T trajectories of N intervals): gyro (T, N, 3) [rad/s] over [t_k, t_k+1],
-        mag (T, N+1, 3) [nT] at t_k (NaN = dropped), b_ref (T, N+1, 3) [nT] reference field in I.
-    Truth (for stats and records; pass arrays with first dimension 0 to skip):
-        q_true (T, N+1, 4), beta_true (T, N+1, 3), bm_true (T, 3).
-    Outputs: stats (B, N_STATS) zeroed and filled for this call; rec (B, n_steps, N_REC) filled
-        when ``rec.shape[1] > 0`` (NaN where a filter did not step).
+    ``st`` (:data:`FilterState`, modified in place, B filters): q_hat (B, 4), beta (B, 3) [rad/s],
+    bm (B, 3) [nT], P (B, 9, 9), Q (B, 9, 9), innov_buf (B, mu_max, 3) [nT] ring buffer of
+    innovations, innov_count (B,) innovations seen, step (B,) next sample index, diverged (B,)
+    bool, counters (B, N_COUNTERS) int64, pf_state (B, N_PF_STATE) the fault-isolation memory.
+    ``se`` (:data:`FilterSettings`, may change between calls): traj_idx (B,) row of the trajectory
+    arrays, q_adapt (B,) bool, r_adapt (B,) bool, gamma (B,) in (0, 1], chi2_threshold (B,), mu (B,)
+    window length <= mu_max, R (B, 3, 3) [nT^2] nominal measurement noise, pf_param (B, N_PF_PARAM)
+    (response on/off, threshold, bump cap, refractory time).
+    ``cn`` (:data:`FilterConstants`): lam (sigma-point spread lambda), dt [s], q_floor (3,) floors of
+    the diagonal Q blocks [rad^2, (rad/s)^2, nT^2], err_floor_deg (errors below it count as it in the
+    log-error statistic), pf_const (N_PF_CONST,) (:mod:`raukf_gym.filter.process_fault`).
+    ``tr`` (:data:`Trajectories`, T trajectories of N intervals): gyro (T, N, 3) [rad/s] over
+    [t_k, t_k+1], mag (T, N+1, 3) [nT] at t_k (NaN = dropped), b_ref (T, N+1, 3) [nT] reference field
+    in I; truth for stats and records (first dimension 0 to skip): q_true (T, N+1, 4),
+    beta_true (T, N+1, 3), bm_true (T, 3).
+    Outputs: stats (B, N_STATS) zeroed and filled for this call; rec (B, n_steps, N_REC) filled when
+    ``rec.shape[1] > 0`` (NaN where a filter did not step).
     Returns 0, or -1 (and runs nothing) when a ``traj_idx`` is out of range.
     """
-    B = q_hat.shape[0]
+    B = st.q_hat.shape[0]
     for b in range(B):
-        if traj_idx[b] < 0 or traj_idx[b] >= gyro.shape[0]:
+        if se.traj_idx[b] < 0 or se.traj_idx[b] >= tr.gyro.shape[0]:
             return -1  # nothing run: the caller raises
-    n = N_STATE
-    c = n + lam
-    w0 = lam / c
-    wi = 0.5 / c
-    has_truth = q_true.shape[0] > 0
-    do_rec = rec.shape[1] > 0
-    mu_max = innov_buf.shape[1]
-
-    M = np.empty((n, n))
-    L = np.empty((n, n))
-    chi = np.empty((n, N_SIGMA))  # [state, point]: the point sums run over contiguous memory
-    qs = np.empty((N_SIGMA, 4))
-    ys = np.empty((3, N_SIGMA))
-    D = np.empty((n, N_SIGMA))
-    Dw = np.empty((n, N_SIGMA))  # W_s D[i, s]
-    Wv = np.full(N_SIGMA, wi)
-    Wv[0] = w0
-    DY = np.empty((3, N_SIGMA))
-    xm = np.empty(n)
-    ym = np.empty(3)
-    Pm = np.empty((n, n))
-    Pp = np.empty((n, n))
-    Pyy = np.empty((3, 3))
-    Pxy = np.empty((n, 3))
-    S = np.empty((3, 3))
-    Ls = np.empty((3, 3))
-    Reff = np.empty((3, 3))
-    Sinv = np.empty((3, 3))
-    K = np.empty((n, 3))
-    e = np.empty(3)
-    nu = np.empty(3)
-    tmp3 = np.empty(3)
-    sc = np.ones(3)
-    dx = np.empty(n)
-    dq = np.empty(4)
-    qa = np.empty(4)
-    qb = np.empty(4)
-    qrot0 = np.empty(4)
-    qh = np.empty(4)
-    q0p = np.empty(4)
-    qt = np.empty(4)
-    qnew = np.empty(4)
-    dpv = np.empty(3)
-    wv = np.empty(3)
-    rv = np.empty(3)
-    C3 = np.empty((3, 3))
-    Rinv = np.empty((3, 3))
-    Lr = np.empty((3, 3))
-    col = np.empty(3)
-    SinvN = np.empty((3, 3))  # S^-1 with the nominal R (fault isolation)
-    J6 = np.zeros(12)
-    hv = np.zeros(6)
-    pfo = np.zeros(N_PF_OUT)
-
+    scr = _scratch(cn.lam)
     for b in range(B):
-        for j in range(N_STATS):
-            stats[b, j] = 0.0
-        if do_rec:
-            for k in range(rec.shape[1]):
-                for j in range(N_REC):
-                    rec[b, k, j] = np.nan
-        if diverged[b]:
-            continue
-        t = traj_idx[b]
-        n_int = gyro.shape[1]
-        g_b = gamma[b]
-        thr = chi2_threshold[b]
-        mu_b = mu[b]
-        if mu_b > mu_max:
-            mu_b = mu_max
-        if mu_b < 1:
-            mu_b = 1
-
-        for i in range(4):
-            qh[i] = q_hat[b, i]
-        for it in range(n_steps):
-            k = step[b]
-            if k >= n_int:
-                break
-
-            # 1. sigma points from chol((n + lambda)(P + Q)), symmetrised
-            for i in range(n):
-                for j in range(i + 1):
-                    v = c * (0.5 * (P[b, i, j] + P[b, j, i]) + Q[b, i, j])
-                    M[i, j] = v
-                    M[j, i] = v
-            if not _chol_jitter(M, L, n, counters, b):
-                diverged[b] = True
-                break
-
-            # 2.-3. attitude of each sigma point, propagated with its own bias
-            for s in range(N_SIGMA):
-                if s == 0:
-                    sgn = 0.0
-                    ci = 0
-                elif s <= n:
-                    sgn = 1.0
-                    ci = s - 1
-                else:
-                    sgn = -1.0
-                    ci = s - 1 - n
-                for i in range(3):
-                    chi[3 + i, s] = beta[b, i] + sgn * L[3 + i, ci]
-                    chi[6 + i, s] = bm[b, i] + sgn * L[6 + i, ci]
-                # L is lower triangular: columns 3-8 have no attitude entries (those points keep
-                # q_hat) and columns 6-8 no gyro-bias entries (they share the mean point's rate and
-                # rotation qrot0). Skipping that work changes no bit of the result.
-                if s > 0 and ci < 3:
-                    for i in range(3):
-                        dpv[i] = sgn * L[i, ci]
-                    grp_to_quat(dpv, dq)
-                    quat_mult(dq, qh, qa)
-                else:
-                    for i in range(4):
-                        qa[i] = qh[i]
-                if s == 0:
-                    for i in range(3):
-                        wv[i] = gyro[t, k, i] - chi[3 + i, s]
-                    _rotation_quat(wv, dt, qrot0)
-                    quat_mult(qrot0, qa, dq)
-                elif ci < 6:
-                    for i in range(3):
-                        wv[i] = gyro[t, k, i] - chi[3 + i, s]
-                    _rotation_quat(wv, dt, qb)
-                    quat_mult(qb, qa, dq)
-                else:
-                    quat_mult(qrot0, qa, dq)
-                for i in range(4):
-                    qs[s, i] = dq[i]
-
-            # 4. propagated error states relative to the propagated mean point
-            for i in range(4):
-                q0p[i] = qs[0, i]
-            for s in range(N_SIGMA):
-                if s == 0 or (s - 1) % n >= 6:  # same attitude as the mean point: dp = 0 exactly
-                    chi[0, s] = 0.0
-                    chi[1, s] = 0.0
-                    chi[2, s] = 0.0
-                else:
-                    for i in range(4):
-                        qa[i] = qs[s, i]
-                    quat_mult_conj(qa, q0p, dq)
-                    quat_to_grp(dq, dpv)
-                    chi[0, s] = dpv[0]
-                    chi[1, s] = dpv[1]
-                    chi[2, s] = dpv[2]
-            for i in range(n):
-                v = 0.0
-                for s in range(N_SIGMA):
-                    v += Wv[s] * chi[i, s]
-                xm[i] = v
-            for i in range(n):
-                for s in range(N_SIGMA):
-                    d = chi[i, s] - xm[i]
-                    D[i, s] = d
-                    Dw[i, s] = Wv[s] * d
-            for i in range(n):
-                for j in range(i + 1):
-                    v = Q[b, i, j]
-                    for s in range(N_SIGMA):
-                        v += Dw[i, s] * D[j, s]
-                    Pm[i, j] = v
-                    Pm[j, i] = v
-
-            # dropped sample: keep the prediction
-            k1 = k + 1
-            y0 = mag[t, k1, 0]
-            y1 = mag[t, k1, 1]
-            y2 = mag[t, k1, 2]
-            have_meas = np.isfinite(y0) and np.isfinite(y1) and np.isfinite(y2)
-            nis = np.nan
-            fault = False
-            r_mag = np.nan
-            for i in range(3):
-                sc[i] = 1.0
-                e[i] = np.nan
-            if have_meas:
-                # 5. predicted measurements
-                bx = b_ref[t, k1, 0]
-                by = b_ref[t, k1, 1]
-                bz = b_ref[t, k1, 2]
-                for s in range(N_SIGMA):
-                    q1, q2, q3, q4 = qs[s, 0], qs[s, 1], qs[s, 2], qs[s, 3]
-                    d = q4 * q4 - (q1 * q1 + q2 * q2 + q3 * q3)
-                    rvv = q1 * bx + q2 * by + q3 * bz
-                    cx = q2 * bz - q3 * by
-                    cy = q3 * bx - q1 * bz
-                    cz = q1 * by - q2 * bx
-                    ys[0, s] = d * bx + 2.0 * rvv * q1 - 2.0 * q4 * cx + chi[6, s]
-                    ys[1, s] = d * by + 2.0 * rvv * q2 - 2.0 * q4 * cy + chi[7, s]
-                    ys[2, s] = d * bz + 2.0 * rvv * q3 - 2.0 * q4 * cz + chi[8, s]
-                for i in range(3):
-                    v = 0.0
-                    for s in range(N_SIGMA):
-                        v += Wv[s] * ys[i, s]
-                    ym[i] = v
-                for i in range(3):
-                    for s in range(N_SIGMA):
-                        DY[i, s] = ys[i, s] - ym[i]
-                for i in range(3):
-                    for j in range(i + 1):
-                        v = 0.0
-                        for s in range(N_SIGMA):
-                            v += Wv[s] * DY[i, s] * DY[j, s]
-                        Pyy[i, j] = v
-                        Pyy[j, i] = v
-                for i in range(n):
-                    for j in range(3):
-                        v = 0.0
-                        for s in range(N_SIGMA):
-                            v += Dw[i, s] * DY[j, s]
-                        Pxy[i, j] = v
-                e[0] = y0 - ym[0]
-                e[1] = y1 - ym[1]
-                e[2] = y2 - ym[2]
-
-                # 6. fault test with the nominal R (eq. 9)
-                for i in range(3):
-                    for j in range(3):
-                        S[i, j] = Pyy[i, j] + R[b, i, j]
-                if not _chol_jitter(S, Ls, 3, counters, b):
-                    diverged[b] = True
-                    break
-                _whiten3(Ls, e, nu)
-                nis = nu[0] * nu[0] + nu[1] * nu[1] + nu[2] * nu[2]
-                fault = nis > thr
-
-                # 8a. fault-isolation terms with the nominal S: perpendicular score and
-                # information of H = [b x], b = y_hat - b_m_hat, and the magnitude residual
-                f0 = ym[0] - bm[b, 0]
-                f1 = ym[1] - bm[b, 1]
-                f2 = ym[2] - bm[b, 2]
-                _inverse3_from_chol(Ls, SinvN)
-                pf_measurement_terms(f0, f1, f2, SinvN, e, J6, hv)
-                fn = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-                ux, uy, uz = f0 / fn, f1 / fn, f2 / fn
-                uSu = (
-                    ux * (S[0, 0] * ux + S[0, 1] * uy + S[0, 2] * uz)
-                    + uy * (S[1, 0] * ux + S[1, 1] * uy + S[1, 2] * uz)
-                    + uz * (S[2, 0] * ux + S[2, 1] * uy + S[2, 2] * uz)
-                )
-                m0 = y0 - bm[b, 0]
-                m1 = y1 - bm[b, 1]
-                m2 = y2 - bm[b, 2]
-                r_mag = (np.sqrt(m0 * m0 + m1 * m1 + m2 * m2) - np.sqrt(bx * bx + by * by + bz * bz)) / np.sqrt(uSu)
-
-                # innovation window (includes the current innovation)
-                slot = innov_count[b] % mu_max
-                for i in range(3):
-                    innov_buf[b, slot, i] = e[i]
-                innov_count[b] += 1
-
-                use_scaled = r_adapt[b] and fault
-                if use_scaled:
-                    # eqs. 5-7: S_R = ((1/mu) sum e e^T - P_yy) R^-1, S* = diag(max(1, S_R,ii))
-                    m = mu_b
-                    if innov_count[b] < m:
-                        m = innov_count[b]
-                    for i in range(3):
-                        for j in range(3):
-                            C3[i, j] = 0.0
-                    for r in range(m):
-                        sl = (innov_count[b] - 1 - r) % mu_max
-                        for i in range(3):
-                            for j in range(3):
-                                C3[i, j] += innov_buf[b, sl, i] * innov_buf[b, sl, j]
-                    for i in range(3):
-                        for j in range(3):
-                            C3[i, j] = C3[i, j] / m - Pyy[i, j]
-                    # R^-1 through its Cholesky factor, column by column
-                    for i in range(3):
-                        for j in range(3):
-                            Reff[i, j] = R[b, i, j]
-                    if not _chol(Reff, Lr, 3):
-                        diverged[b] = True
-                        break
-                    for j in range(3):
-                        for i in range(3):
-                            col[i] = 1.0 if i == j else 0.0
-                        _solve3(Lr, col, tmp3)
-                        for i in range(3):
-                            Rinv[i, j] = tmp3[i]
-                    for i in range(3):
-                        v = 0.0
-                        for j in range(3):
-                            v += C3[i, j] * Rinv[j, i]
-                        sc[i] = v if v > 1.0 else 1.0
-                    # R_eff = S* R; written as S*^1/2 R S*^1/2, equal for diagonal R and symmetric
-                    for i in range(3):
-                        for j in range(3):
-                            Reff[i, j] = np.sqrt(sc[i] * sc[j]) * R[b, i, j]
-                    for i in range(3):
-                        for j in range(3):
-                            S[i, j] = Pyy[i, j] + Reff[i, j]
-                    if not _chol_jitter(S, Ls, 3, counters, b):
-                        diverged[b] = True
-                        break
-                    counters[b, CNT_R_SCALED] += 1
-
-                # gain K = P_xy S^-1 (eq. 8), state and covariance update
-                _inverse3_from_chol(Ls, Sinv)
-                for i in range(n):
-                    for j in range(3):
-                        K[i, j] = Pxy[i, 0] * Sinv[0, j] + Pxy[i, 1] * Sinv[1, j] + Pxy[i, 2] * Sinv[2, j]
-                for i in range(n):
-                    dx[i] = K[i, 0] * e[0] + K[i, 1] * e[1] + K[i, 2] * e[2]
-                for i in range(n):
-                    for j in range(i + 1):
-                        v = 0.5 * (Pxy[i, 0] * K[j, 0] + Pxy[i, 1] * K[j, 1] + Pxy[i, 2] * K[j, 2] + Pxy[j, 0] * K[i, 0] + Pxy[j, 1] * K[i, 1] + Pxy[j, 2] * K[i, 2])
-                        Pp[i, j] = Pm[i, j] - v
-                        Pp[j, i] = Pp[i, j]
-                for i in range(n):
-                    xm[i] += dx[i]
-            else:
-                for i in range(n):
-                    dx[i] = 0.0
-                    for j in range(n):
-                        Pp[i, j] = Pm[i, j]
-
-            # 7. reset the attitude; check the new state before committing it
-            dpv[0] = xm[0]
-            dpv[1] = xm[1]
-            dpv[2] = xm[2]
-            grp_to_quat(dpv, dq)
-            quat_mult(dq, q0p, qnew)
-            qn = np.sqrt(qnew[0] ** 2 + qnew[1] ** 2 + qnew[2] ** 2 + qnew[3] ** 2)
-            ok = np.isfinite(qn) and qn > 0.0
-            for i in range(n):
-                if not (np.isfinite(xm[i]) and Pp[i, i] > 0.0 and np.isfinite(Pp[i, i])):
-                    ok = False
-            if not ok:
-                diverged[b] = True
-                break
-            for i in range(4):
-                q_hat[b, i] = qnew[i] / qn
-                qh[i] = q_hat[b, i]
-            for i in range(3):
-                beta[b, i] = xm[3 + i]
-                bm[b, i] = xm[6 + i]
-            for i in range(n):
-                for j in range(n):
-                    P[b, i, j] = Pp[i, j]
-            if have_meas:
-                counters[b, CNT_UPDATES] += 1
-                if fault:
-                    counters[b, CNT_FAULT] += 1
-                if q_adapt[b]:
-                    _adapt_q(Q[b], Pm, Pp, dx, g_b, q_floor, counters, b)
-            else:
-                counters[b, CNT_SKIPPED] += 1
-            # 8b. process-fault detector, and the bump of P's gyro-bias block where the response is on
-            pf_step(pf_state[b], pf_param[b], pf_const, k1, have_meas, r_mag, J6, hv, dx, P[b], counters[b], CNT_PF_FIRED, CNT_PF_BUMPS, CNT_PF_LOCKED, pfo)
-            step[b] = k1
-
-            # statistics and records
-            stats[b, ST_STEPS] += 1.0
-            if have_meas:
-                stats[b, ST_UPDATES] += 1.0
-                stats[b, ST_NIS_SUM] += nis
-                if nis > stats[b, ST_NIS_MAX]:
-                    stats[b, ST_NIS_MAX] = nis
-                if fault:
-                    stats[b, ST_FLAGGED] += 1.0
-                for i in range(3):
-                    stats[b, ST_NU_SUM + i] += nu[i]
-                    stats[b, ST_NU_SQ + i] += nu[i] * nu[i]
-                stats[b, ST_BMAG_SUM] += np.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
-                stats[b, ST_R_SUM] += r_mag
-                stats[b, ST_R_SQ] += r_mag * r_mag
-            for i in range(3):
-                if pfo[PO_Z + i] > stats[b, ST_PF_Z_MAX + i]:
-                    stats[b, ST_PF_Z_MAX + i] = pfo[PO_Z + i]
-            if pfo[PO_ZP_MAX] > stats[b, ST_PF_ZP_MAX]:
-                stats[b, ST_PF_ZP_MAX] = pfo[PO_ZP_MAX]
-            stats[b, ST_PF_FIRED] += pfo[PO_FIRED]
-            stats[b, ST_PF_LOCKED] += pfo[PO_LOCKED]
-            if pfo[PO_BUMP] > stats[b, ST_PF_BUMP_MAX]:
-                stats[b, ST_PF_BUMP_MAX] = pfo[PO_BUMP]
-            err_deg = np.nan
-            nees = np.nan
-            if has_truth:
-                for i in range(4):
-                    qt[i] = q_true[t, k1, i]
-                ang = error_rotation_vector(qh, qt, rv)
-                err_deg = np.degrees(ang)
-                # NEES: the true error state dp with q_true = dq(dp) (x) q_hat
-                quat_mult_conj(qt, qh, dq)
-                quat_to_grp(dq, dpv)
-                for i in range(3):
-                    for j in range(3):
-                        C3[i, j] = P[b, i, j]
-                if _chol(C3, Lr, 3):
-                    _whiten3(Lr, dpv, tmp3)
-                    nees = tmp3[0] ** 2 + tmp3[1] ** 2 + tmp3[2] ** 2
-                stats[b, ST_ERR_SQ_SUM] += err_deg * err_deg
-                if err_deg > stats[b, ST_ERR_MAX]:
-                    stats[b, ST_ERR_MAX] = err_deg
-                stats[b, ST_LOG_ERR_SUM] += np.log10(max(err_deg, err_floor_deg))
-                eb = 0.0
-                eg = 0.0
-                for i in range(3):
-                    eb += (bm[b, i] - bm_true[t, i]) ** 2
-                    eg += (beta[b, i] - beta_true[t, k1, i]) ** 2
-                stats[b, ST_MB_ERR_SQ_SUM] += eb
-                stats[b, ST_GB_ERR_SQ_SUM] += eg
-                stats[b, ST_NEES_SUM] += nees
-            if do_rec:
-                rb = rec[b, it]
-                rb[REC_ERR] = err_deg
-                if has_truth:
-                    for i in range(3):
-                        rb[REC_RPY + i] = np.degrees(rv[i])
-                        rb[REC_GB_ERR + i] = beta[b, i] - beta_true[t, k1, i]
-                        rb[REC_MB_ERR + i] = bm[b, i] - bm_true[t, i]
-                for i in range(3):
-                    rb[REC_INNOV + i] = e[i]
-                    rb[REC_RSCALE + i] = sc[i]
-                    rb[REC_QCROSS + i] = Q[b, i, i + 3]
-                rb[REC_NIS] = nis
-                rb[REC_NEES] = nees
-                rb[REC_FAULT] = 1.0 if fault else 0.0
-                for i in range(n):
-                    rb[REC_QDIAG + i] = Q[b, i, i]
-                    rb[REC_PDIAG + i] = P[b, i, i]
-                for i in range(3):
-                    rb[REC_PF_Z + i] = pfo[PO_Z + i]
-                rb[REC_PF_ZP] = pfo[PO_ZP_MAX]
-                rb[REC_R] = pfo[PO_R]
-                rb[REC_PF_FIRED] = pfo[PO_FIRED]
-                rb[REC_PF_LOCKED] = pfo[PO_LOCKED]
-                rb[REC_PF_BUMP] = pfo[PO_BUMP]
+        stats[b, :] = 0.0
+        rec[b] = np.nan
+        if not st.diverged[b]:
+            _run_filter(b, st, se, cn, tr, n_steps, stats[b], rec[b], scr)
     return 0

@@ -90,6 +90,11 @@ PS_SUSPECT = 100  # 1 after a fast rise was taken for a measurement fault that t
 PS_ZB = 101  # (3,) last measurement-bias statistic zb per horizon
 N_PF_STATE = 104
 
+# counters[b, :] columns the detector counts in (raukf_gym.filter.kernel tables the others)
+CNT_PF_FIRED = 8  # process-fault detections
+CNT_PF_BUMPS = 9  # gyro-bias covariance bumps applied (response on)
+CNT_PF_LOCKED = 10  # steps in a measurement-fault lockout
+
 # pf_param[b, :]: per-filter settings, may change between calls (the env's action)
 PP_ON = 0  # 1: bump P on a detection (the process-fault response); 0: detect only
 PP_THRESHOLD = 1  # detection threshold on max_j z_j
@@ -124,7 +129,13 @@ PO_FIRED = 5
 PO_LOCKED = 6
 PO_BUMP = 7  # [rad/s] gyro-bias bump sigma applied this step (0: none)
 PO_ATT_BUMP = 8  # [rad] attitude bump sigma applied this step
-N_PF_OUT = 9
+PO_THETA = 9  # (3,) [rad] attitude offset estimated from the detecting window (at a bump; else 0)
+N_PF_OUT = 12
+
+# terms[:]: one step's information and score (pf_measurement_terms)
+TM_J = 0  # 12: J6 of the attitude model (6), then of the measurement-bias model (6)
+TM_H = 12  # 6: h of the attitude model (3), then of the measurement-bias model (3)
+N_TERMS = 18
 
 
 def pf_reset_state(state: np.ndarray) -> None:
@@ -136,29 +147,30 @@ def pf_reset_state(state: np.ndarray) -> None:
 
 
 @njit(cache=True, inline="always")
-def pf_measurement_terms(b0, b1, b2, Sinv, e, J6, h):
+def pf_measurement_terms(b0, b1, b2, Sinv, e, terms):
     """The information and score of one step for two models of a persistent innovation offset.
 
-    Attitude model ``H = [b x]``: ``J6[0:6] = H^T S^-1 H`` (packed xx, yy, zz, xy, xz, yz) and
-    ``h[0:3] = H^T S^-1 e``; ``H^T = -[b x]``, so ``h = (S^-1 e) x b`` and column j of ``J`` is
-    ``(S^-1 (b x e_j)) x b``. Measurement-bias model ``H = I``: ``J6[6:12] = S^-1``,
-    ``h[3:6] = S^-1 e``.
+    ``terms (N_TERMS,)``: the information ``J6 = terms[TM_J:TM_J + 12]`` and the score
+    ``h = terms[TM_H:TM_H + 6]``. Attitude model ``H = [b x]``: ``J6[0:6] = H^T S^-1 H`` (packed xx,
+    yy, zz, xy, xz, yz) and ``h[0:3] = H^T S^-1 e``; ``H^T = -[b x]``, so ``h = (S^-1 e) x b`` and
+    column j of ``J`` is ``(S^-1 (b x e_j)) x b``. Measurement-bias model ``H = I``:
+    ``J6[6:12] = S^-1``, ``h[3:6] = S^-1 e``.
     """
     se0 = Sinv[0, 0] * e[0] + Sinv[0, 1] * e[1] + Sinv[0, 2] * e[2]
     se1 = Sinv[1, 0] * e[0] + Sinv[1, 1] * e[1] + Sinv[1, 2] * e[2]
     se2 = Sinv[2, 0] * e[0] + Sinv[2, 1] * e[1] + Sinv[2, 2] * e[2]
-    h[3] = se0
-    h[4] = se1
-    h[5] = se2
-    J6[6] = Sinv[0, 0]
-    J6[7] = Sinv[1, 1]
-    J6[8] = Sinv[2, 2]
-    J6[9] = Sinv[0, 1]
-    J6[10] = Sinv[0, 2]
-    J6[11] = Sinv[1, 2]
-    h[0] = se1 * b2 - se2 * b1
-    h[1] = se2 * b0 - se0 * b2
-    h[2] = se0 * b1 - se1 * b0
+    terms[TM_H + 3] = se0
+    terms[TM_H + 4] = se1
+    terms[TM_H + 5] = se2
+    terms[TM_J + 6] = Sinv[0, 0]
+    terms[TM_J + 7] = Sinv[1, 1]
+    terms[TM_J + 8] = Sinv[2, 2]
+    terms[TM_J + 9] = Sinv[0, 1]
+    terms[TM_J + 10] = Sinv[0, 2]
+    terms[TM_J + 11] = Sinv[1, 2]
+    terms[TM_H + 0] = se1 * b2 - se2 * b1
+    terms[TM_H + 1] = se2 * b0 - se0 * b2
+    terms[TM_H + 2] = se0 * b1 - se1 * b0
     # A = S^-1 [b x]: column j = S^-1 (b x e_j); b x e_x = (0, b2, -b1), b x e_y = (-b2, 0, b0), b x e_z = (b1, -b0, 0)
     # A[0, 0] is not needed: J is symmetric and only its upper triangle is kept
     a10 = Sinv[1, 1] * b2 - Sinv[1, 2] * b1
@@ -170,12 +182,12 @@ def pf_measurement_terms(b0, b1, b2, Sinv, e, J6, h):
     a12 = Sinv[1, 0] * b1 - Sinv[1, 1] * b0
     a22 = Sinv[2, 0] * b1 - Sinv[2, 1] * b0
     # J column j = A[:, j] x b; keep the upper triangle
-    J6[0] = a10 * b2 - a20 * b1  # (0, 0)
-    J6[1] = a21 * b0 - a01 * b2  # (1, 1)
-    J6[2] = a02 * b1 - a12 * b0  # (2, 2)
-    J6[3] = a11 * b2 - a21 * b1  # (0, 1)
-    J6[4] = a12 * b2 - a22 * b1  # (0, 2)
-    J6[5] = a22 * b0 - a02 * b2  # (1, 2)
+    terms[TM_J + 0] = a10 * b2 - a20 * b1  # (0, 0)
+    terms[TM_J + 1] = a21 * b0 - a01 * b2  # (1, 1)
+    terms[TM_J + 2] = a02 * b1 - a12 * b0  # (2, 2)
+    terms[TM_J + 3] = a11 * b2 - a21 * b1  # (0, 1)
+    terms[TM_J + 4] = a12 * b2 - a22 * b1  # (0, 2)
+    terms[TM_J + 5] = a22 * b0 - a02 * b2  # (1, 2)
 
 
 @njit(cache=True, inline="always")
@@ -240,18 +252,10 @@ def _clear_perpendicular(ps):
 
 
 @njit(cache=True, inline="always")
-def pf_step(ps, pp, pc, k1, have_meas, r, J6, h, dx, P, counters, cnt_fired, cnt_bumps, cnt_locked, out):
-    """One step of the detector for one filter, after its update has been committed.
-
-    ``ps (N_PF_STATE,)`` memory, ``pp (N_PF_PARAM,)`` settings, ``pc (N_PF_CONST,)`` constants,
-    ``k1`` the sample index just processed, ``r`` the normalised magnitude residual, ``J6``/``h``
-    the step's perpendicular terms, ``dx (9,)`` the update's state correction, ``P (9, 9)`` the
-    committed covariance (bumped in place when the response is on), ``counters`` the filter's
-    counter row. Writes ``out (N_PF_OUT,)``.
-    """
-    for j in range(N_PF_OUT):
-        out[j] = 0.0
-    out[PO_R] = r if have_meas else np.nan
+def _magnitude_indication(ps, pc, have_meas, r, out):
+    """The magnitude residual's windows ``zp`` and the noise scale ``s2``; True where a measurement
+    fault is indicated (a dropped sample, ``|r| > lock_sigma sqrt(s2)`` or ``zp > lock_sigma^2``),
+    and ``sqrt(max(s2, 1))`` before this step's update of s2 (the scale of this step's tests)."""
     s2 = ps[PS_S2]
     sig = np.sqrt(s2 if s2 > 1.0 else 1.0)
     lock_sigma = pc[PC_LOCK_SIGMA]
@@ -273,20 +277,13 @@ def pf_step(ps, pp, pc, k1, have_meas, r, J6, h, dx, P, counters, cnt_fired, cnt
             indicated = True
         if not indicated:
             ps[PS_S2] = s2 + pc[PC_S2_RATE] * (r * r - s2)
-    if indicated:
-        ps[PS_LOCK_UNTIL] = k1 + pc[PC_LOCKOUT]
-        ps[PS_SUSPECT] = 0.0  # the measurement fault is confirmed
-    locked = k1 < ps[PS_LOCK_UNTIL]
-    if locked:
-        _clear_perpendicular(ps)
-        counters[cnt_locked] += 1
-        out[PO_LOCKED] = 1.0
-        for j in range(N_HORIZONS):
-            ps[PS_Z + j] = 0.0
-        return
-    if not have_meas:
-        return
-    scale = 1.0 / (sig * sig)
+    return indicated, sig
+
+
+@njit(cache=True, inline="always")
+def _perpendicular_windows(ps, pc, terms, dx, scale, out):
+    """Add one step to the three windows (scores, information, mean correction, bias model) and
+    compute ``z`` per horizon. Returns (max z over the detecting horizons, its horizon)."""
     zmax = 0.0
     jmax = 0
     for j in range(N_HORIZONS):
@@ -295,27 +292,26 @@ def pf_step(ps, pp, pc, k1, have_meas, r, J6, h, dx, P, counters, cnt_fired, cnt
         ig, id_, igb = PS_G + 3 * j, PS_D + 3 * j, PS_GB + 3 * j
         im, im1, imb = PS_M + 6 * j, PS_M1 + 6 * j, PS_MB + 6 * j
         for i in range(3):
-            ps[ig + i] = lam * ps[ig + i] + h[i]
+            ps[ig + i] = lam * ps[ig + i] + terms[TM_H + i]
             ps[id_ + i] = lam * ps[id_ + i] + (1.0 - lam) * dx[i]
-            ps[igb + i] = lam * ps[igb + i] + h[3 + i]
+            ps[igb + i] = lam * ps[igb + i] + terms[TM_H + 3 + i]
         for i in range(6):
-            ps[im + i] = lam2 * ps[im + i] + J6[i]
-            ps[im1 + i] = lam * ps[im1 + i] + J6[i]
-            ps[imb + i] = lam2 * ps[imb + i] + J6[6 + i]
+            ps[im + i] = lam2 * ps[im + i] + terms[TM_J + i]
+            ps[im1 + i] = lam * ps[im1 + i] + terms[TM_J + i]
+            ps[imb + i] = lam2 * ps[imb + i] + terms[TM_J + 6 + i]
         z = _quad_form_inv(ps, im, ig, pc[PC_EPS]) * scale
         ps[PS_Z + j] = z
         out[PO_Z + j] = z
         if j >= pc[PC_FIRST_DETECT] and z > zmax:
             zmax = z
             jmax = j
-    thr = pp[PP_THRESHOLD]
-    if zmax > pc[PC_ARM] * thr:
-        if ps[PS_ARMED_SINCE] < 0.0:
-            ps[PS_ARMED_SINCE] = k1
-    else:
-        ps[PS_ARMED_SINCE] = -1.0
-    if k1 < pc[PC_START] or k1 < ps[PS_NEXT_OK] or not (zmax > thr):
-        return
+    return zmax, jmax
+
+
+@njit(cache=True, inline="always")
+def _isolated_as_process_fault(ps, pc, k1, jmax, scale):
+    """The isolation rules at a crossing of the threshold (module docstring): False where the window
+    is better explained by a measurement fault (bias model, or a rise too fast for a gyro-bias change)."""
     zp_now = max(ps[PS_ZP], ps[PS_ZP + 1], ps[PS_ZP + 2])
     j_iso = N_HORIZONS - 1 if pc[PC_ISO_LONG] > 0.5 else jmax
     if zp_now > pc[PC_ISO_ZP]:
@@ -325,7 +321,7 @@ def pf_step(ps, pp, pc, k1, have_meas, r, J6, h, dx, P, counters, cnt_fired, cnt
         # the magnitude residual hints at a measurement fault and a constant measurement bias
         # explains the window as well: wait until the field has turned enough to tell the two
         # apart (an attitude error stays perpendicular to the field)
-        return
+        return False
     if k1 - ps[PS_ARMED_SINCE] < pc[PC_MIN_RISE] and ps[PS_SUSPECT] < 0.5:
         # the offset appeared faster than a gyro-bias change builds an attitude error: most
         # likely a measurement fault perpendicular to the field, which the magnitude residual
@@ -334,8 +330,70 @@ def pf_step(ps, pp, pc, k1, have_meas, r, J6, h, dx, P, counters, cnt_fired, cnt
         ps[PS_LOCK_UNTIL] = k1 + pc[PC_SUSPECT_LOCKOUT]
         ps[PS_SUSPECT] = 1.0
         _clear_perpendicular(ps)
-        return
+        return False
     ps[PS_SUSPECT] = 0.0
+    return True
+
+
+@njit(cache=True, inline="always")
+def _bump(ps, pc, jmax, rate, sigma, P, out):
+    """The process-fault response: ``sigma^2 I`` on P's gyro-bias block and ``s_att^2 I`` on its
+    attitude block (module docstring)."""
+    # the attitude error the bias change has built up: the weighted least-squares offset
+    # theta_hat = (sum lam^(t-k) J_k)^-1 g of the detecting horizon, opened up in P as well
+    th = out[PO_THETA : PO_THETA + 3]
+    _solve_packed(ps[PS_M1 + 6 * jmax : PS_M1 + 6 * jmax + 6], ps[PS_G + 3 * jmax : PS_G + 3 * jmax + 3], pc[PC_EPS], th)
+    # plus what the same rate drove off about the field direction over the detecting horizon,
+    # which the innovations cannot show until the field turns
+    drift = rate * pc[PC_DT] / (1.0 - pc[PC_LAMBDA + jmax])
+    s_att = pc[PC_ATT_GAIN] * np.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2] + drift * drift)
+    for i in range(3):
+        P[i, i] += s_att * s_att
+        P[3 + i, 3 + i] += sigma * sigma
+    ps[PS_LAST_SIGMA] = sigma
+    ps[PS_LAST_ATT_SIGMA] = s_att
+    out[PO_BUMP] = sigma
+    out[PO_ATT_BUMP] = s_att
+
+
+@njit(cache=True, inline="always")
+def pf_step(ps, pp, pc, k1, have_meas, r, terms, dx, P, counters, out):
+    """One step of the detector for one filter, after its update has been committed.
+
+    ``ps (N_PF_STATE,)`` memory, ``pp (N_PF_PARAM,)`` settings, ``pc (N_PF_CONST,)`` constants,
+    ``k1`` the sample index just processed, ``r`` the normalised magnitude residual, ``terms`` the
+    step's information and score (:func:`pf_measurement_terms`), ``dx (9,)`` the update's state
+    correction, ``P (9, 9)`` the committed covariance (bumped in place when the response is on),
+    ``counters`` the filter's counter row. Writes ``out (N_PF_OUT,)``.
+    """
+    for j in range(N_PF_OUT):
+        out[j] = 0.0
+    out[PO_R] = r if have_meas else np.nan
+    indicated, sig = _magnitude_indication(ps, pc, have_meas, r, out)
+    if indicated:
+        ps[PS_LOCK_UNTIL] = k1 + pc[PC_LOCKOUT]
+        ps[PS_SUSPECT] = 0.0  # the measurement fault is confirmed
+    if k1 < ps[PS_LOCK_UNTIL]:
+        _clear_perpendicular(ps)
+        counters[CNT_PF_LOCKED] += 1
+        out[PO_LOCKED] = 1.0
+        for j in range(N_HORIZONS):
+            ps[PS_Z + j] = 0.0
+        return
+    if not have_meas:
+        return
+    scale = 1.0 / (sig * sig)
+    zmax, jmax = _perpendicular_windows(ps, pc, terms, dx, scale, out)
+    thr = pp[PP_THRESHOLD]
+    if zmax > pc[PC_ARM] * thr:
+        if ps[PS_ARMED_SINCE] < 0.0:
+            ps[PS_ARMED_SINCE] = k1
+    else:
+        ps[PS_ARMED_SINCE] = -1.0
+    if k1 < pc[PC_START] or k1 < ps[PS_NEXT_OK] or not (zmax > thr):
+        return
+    if not _isolated_as_process_fault(ps, pc, k1, jmax, scale):
+        return
     # a process fault: size the bump from the mean attitude correction of the detecting horizon
     d0 = ps[PS_D + 3 * jmax]
     d1 = ps[PS_D + 3 * jmax + 1]
@@ -344,25 +402,11 @@ def pf_step(ps, pp, pc, k1, have_meas, r, J6, h, dx, P, counters, cnt_fired, cnt
     sigma = pc[PC_GAIN] * rate
     if sigma > pp[PP_CAP]:
         sigma = pp[PP_CAP]
-    counters[cnt_fired] += 1
+    counters[CNT_PF_FIRED] += 1
     out[PO_FIRED] = 1.0
     ps[PS_LAST_STEP] = k1
     ps[PS_NEXT_OK] = k1 + pp[PP_REFRACTORY]
     if pp[PP_ON] > 0.5 and sigma > 0.0:
-        # the attitude error the bias change has built up: the weighted least-squares offset
-        # theta_hat = (sum lam^(t-k) J_k)^-1 g of the detecting horizon, opened up in P as well
-        th = np.empty(3)
-        _solve_packed(ps[PS_M1 + 6 * jmax : PS_M1 + 6 * jmax + 6], ps[PS_G + 3 * jmax : PS_G + 3 * jmax + 3], pc[PC_EPS], th)
-        # plus what the same rate drove off about the field direction over the detecting horizon,
-        # which the innovations cannot show until the field turns
-        drift = rate * pc[PC_DT] / (1.0 - pc[PC_LAMBDA + jmax])
-        s_att = pc[PC_ATT_GAIN] * np.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2] + drift * drift)
-        for i in range(3):
-            P[i, i] += s_att * s_att
-            P[3 + i, 3 + i] += sigma * sigma
-        counters[cnt_bumps] += 1
-        ps[PS_LAST_SIGMA] = sigma
-        ps[PS_LAST_ATT_SIGMA] = s_att
-        out[PO_BUMP] = sigma
-        out[PO_ATT_BUMP] = s_att
+        _bump(ps, pc, jmax, rate, sigma, P, out)
+        counters[CNT_PF_BUMPS] += 1
     _clear_perpendicular(ps)
