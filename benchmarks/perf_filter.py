@@ -47,6 +47,40 @@ print(time.perf_counter() - t0)
 """
 
 
+def cpu_ghz() -> float:
+    """The nominal clock [GHz] from /proc/cpuinfo (nan where it is not there)."""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("cpu MHz"):
+                return float(line.split(":")[1]) / 1e3
+    except OSError:
+        pass
+    return float("nan")
+
+
+def flops_per_step() -> dict[str, int]:
+    """Floating-point operations of one RAUKF step with a measurement, counted by hand from the loops
+    of raukf_gym/filter/kernel.py and process_fault.py (+, -, *, /, sqrt, a comparison-free
+    min/max and a transcendental count 1 each; index arithmetic and copies do not count)."""
+    n, s = 9, 19  # error states, sigma points
+    chol9 = sum(2 * j for j in range(n)) + 2 * n + sum((n - 1 - j) * (2 * j + 1) for j in range(n))
+    return {
+        "sigma spread (M, chol 9x9)": 4 * n * (n + 1) // 2 + chol9,
+        "sigma points (biases, 6 attitudes)": 6 * (s - 1) + 6 * (20 + 28),
+        "propagation (13 rotations, 6 shared)": 13 * (3 + 26 + 28) + 6 * 28,
+        "point errors (12 GRPs)": 12 * (28 + 8),
+        "x-, D, P-": 2 * n * s + 2 * n * s + 2 * s * n * (n + 1) // 2,
+        "predicted measurement, P_yy, P_xy": 30 * s + 2 * 3 * s + 3 * s + 3 * s * 6 + 2 * s * n * 3 + 3,
+        "fault test (S, chol 3x3, NIS)": 9 + 15 + 9 + 5,
+        "isolation terms (S^-1, J, h, r)": 20 + 80 + 25 + 15,
+        "update (K, dx, P+)": 20 + 5 * n * 3 + 5 * n + 12 * n * (n + 1) // 2 + n,
+        "attitude reset and checks": 20 + 28 + 12,
+        "Q adaptation": 5 * n + 8 * 3,
+        "process-fault detector (3 windows)": 3 * (27 * 2 + 25) + 20,
+        "statistics (no truth)": 20,
+    }
+
+
 def compile_times() -> tuple[float, float]:
     """(cold compile, warm start from the on-disk cache) [s], each in a fresh process."""
     with tempfile.TemporaryDirectory() as d:
@@ -136,6 +170,26 @@ def main() -> None:
         f"with per-step records and truth metrics: {paper_run_rec_s:.3f} s.",
         f"- compile: {cold:.1f} s cold (empty cache, fresh process), {warm:.2f} s warm start from the on-disk "
         "numba cache (import, load and first call).",
+    ]
+    counts = flops_per_step()
+    total = sum(counts.values())
+    one = next(us for label, us in rows if label.startswith("B = 64,") and label.endswith("1 thread"))
+    two = next((us for label, us in rows if label.startswith("B = 64,") and label.endswith("2 threads")), float("nan"))
+    ghz = cpu_ghz()
+    lines += [
+        "",
+        "Cost model (RAUKF step with a measurement; `flops_per_step` counts the kernel's loops by hand):",
+        "",
+        "| stage | floating-point operations |",
+        "|---|---|",
+        *[f"| {k} | {v:,} |" for k, v in counts.items()],
+        f"| total | **{total:,}** |",
+        "",
+        f"- achieved: {total / one / 1e3:.2f} GFLOP/s on one core (B = 64), {total / two / 1e3:.2f} GFLOP/s on two; "
+        f"peak of one core at the nominal {ghz:.2f} GHz: {4 * ghz:.1f} GFLOP/s scalar (2 FMA per cycle), "
+        f"{32 * ghz:.0f} GFLOP/s with AVX-512 (2 x 8-wide FMA per cycle), so the kernel runs at "
+        f"{total / one / 1e3 / (4 * ghz):.0%} of the scalar and {total / one / 1e3 / (32 * ghz):.0%} of the vector peak. "
+        "The batch axis is outer (one filter after another): LLVM vectorises some point sums, nothing runs across filters.",
     ]
     update_section(args.out, "Filter kernel", "\n".join(lines))
     print("\n".join(lines))

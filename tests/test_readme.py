@@ -46,6 +46,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/gyro_step_tradeoff.py": ["--seeds", "1"],
         "benchmarks/soak.py": ["--quick"],
         "benchmarks/scaling.py": ["--quick"],
+        "benchmarks/detector_sweep.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]

@@ -37,7 +37,7 @@ from raukf_gym.envs.post import (
     post_step,
 )
 from raukf_gym.filter import kernel as K
-from raukf_gym.filter.batch import VARIANTS, BatchFilter
+from raukf_gym.filter.batch import VARIANTS, BatchFilter, filter_threads, thread_pool
 from raukf_gym.sim.scenario import ScenarioConfig
 from raukf_gym.sim.trajectory import TRUTH_BYTES_PER_SAMPLE, Trajectory, check_fits_in_memory, generate_trajectory
 
@@ -50,6 +50,25 @@ def cfg_pf_threshold(cfg: EnvConfig) -> float:
 
 
 ScenarioFn = Callable[[np.random.Generator, dict], ScenarioConfig]
+
+
+def release_free_heap() -> None:
+    """Give freed heap memory back to the OS (glibc ``malloc_trim``; a no-op elsewhere). Truths
+    generated on several threads leave their temporaries in per-thread malloc arenas, which glibc
+    keeps: without this the soak's RSS at B = 256 settled at 2.3 GB instead of 1.3 GB."""
+    global _malloc_trim
+    if _malloc_trim is None:
+        try:
+            import ctypes
+
+            _malloc_trim = ctypes.CDLL("libc.so.6").malloc_trim
+        except (OSError, AttributeError):
+            _malloc_trim = False
+    if _malloc_trim:
+        _malloc_trim(0)
+
+
+_malloc_trim = None
 
 
 class EnvCore:
@@ -144,6 +163,27 @@ class EnvCore:
         ``raukf``; ``ukf``, ``aukf``, ``rukf`` and ``oracle`` serve the reference policies), and
         for the paper env ``fault``.
         """
+        self.reset_slots([i], [rng], [seed], options)
+
+    def reset_slots(self, ids, rngs, seeds, options: dict | None) -> None:
+        """:meth:`reset_slot` for several slots: the draws run in slot order, each with its own
+        ``rng``, then the truths are generated on the filter threads (each truth depends only on
+        its scenario and seed, so the result is the same on any number of threads)."""
+        plans = [self._plan_reset(int(i), rng, seed, options) for i, rng, seed in zip(ids, rngs, seeds)]
+        threads = min(filter_threads(), len(plans))
+        for lo in range(0, len(plans), threads):  # `threads` truths in memory at a time
+            group = plans[lo : lo + threads]
+            if threads > 1:
+                trajs = list(thread_pool(threads).map(lambda p: generate_trajectory(p[1], p[2]), group))
+            else:
+                trajs = [generate_trajectory(p[1], p[2]) for p in group]
+            for plan, tr in zip(group, trajs):
+                self._install(plan, tr)
+        if threads > 1:
+            release_free_heap()
+
+    def _plan_reset(self, i: int, rng: np.random.Generator, seed: int | None, options: dict | None) -> tuple:
+        """Slot i's next episode: (slot, scenario, truth seed, learner variant); raises on bad options."""
         options = dict(options or {})
         sc = options.pop("scenario", None)
         if sc is None:
@@ -158,13 +198,17 @@ class EnvCore:
         if traj_seed is None:
             # The paper env reproduces the benchmark: its episode with seed s is the truth of seed s.
             traj_seed = seed if (self.cfg.randomize is None and seed is not None) else int(rng.integers(0, 2**31 - 1))
-        tr = generate_trajectory(sc, int(traj_seed))
-        for f in dataclasses.fields(Trajectory):
-            getattr(self.traj, f.name)[i] = getattr(tr, f.name)[0]
-        self.scenarios[i] = sc
         variant = options.pop("variant", "raukf")
         if variant not in VARIANTS:
             raise ValueError(f"options['variant'] = {variant!r}: allowed {sorted(VARIANTS)}")
+        return i, sc, int(traj_seed), variant
+
+    def _install(self, plan: tuple, tr: Trajectory) -> None:
+        """Copy a generated truth into its slot and restart the slot's filters."""
+        i, sc, _, variant = plan
+        for f in dataclasses.fields(Trajectory):
+            getattr(self.traj, f.name)[i] = getattr(tr, f.name)[0]
+        self.scenarios[i] = sc
         idx = [i, self.n + i] if self.use_reference else [i]
         variants = [variant, "raukf"] if self.use_reference else [variant]
         self.bf.reset(idx, np.repeat(tr.q_BI_est0, len(idx), axis=0), variants, traj_idx=[i] * len(idx), scenario=sc)

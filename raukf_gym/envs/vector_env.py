@@ -74,10 +74,11 @@ class RAUKFVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"{len(seeds)} seeds for {self.num_envs} envs")
-        for i in np.flatnonzero(mask):
+        ids = np.flatnonzero(mask)
+        for i in ids:
             if seeds[i] is not None:
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
-            self.core.reset_slot(int(i), self._rngs[i], seeds[i], options)
+        self.core.reset_slots(ids, [self._rngs[i] for i in ids], [seeds[i] for i in ids], options)
         self._needs_reset = False
         obs = self.core.reset_observation()
         info = {"t_s": np.zeros(self.num_envs), "_t_s": mask.copy()}
@@ -102,8 +103,8 @@ class RAUKFVectorEnv(VectorEnv):
             infos["_final_obs"] = done.copy()
             infos["final_info"] = {**{k: v.copy() for k, v in info.items()}, **{f"_{k}": done.copy() for k in info}}
             infos["_final_info"] = done.copy()
-            for i in np.flatnonzero(done):
-                self.core.reset_slot(int(i), self._rngs[i], None, None)
+            ids = np.flatnonzero(done)
+            self.core.reset_slots(ids, [self._rngs[i] for i in ids], [None] * len(ids), None)
             fresh = self.core.reset_observation()
             obs = np.where(done[:, None], fresh, obs)
         return obs, reward, term, trunc, infos

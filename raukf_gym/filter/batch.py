@@ -80,7 +80,8 @@ def filter_threads() -> int:
     return available_cores()
 
 
-def _thread_pool(n: int) -> ThreadPoolExecutor:
+def thread_pool(n: int) -> ThreadPoolExecutor:
+    """The process's shared pool of at least ``n`` threads (kernel chunks, truth generation)."""
     global _pool
     with _pool_lock:
         if _pool is None or _pool._max_workers < n:
@@ -279,7 +280,7 @@ class BatchFilter:
             if np.any((self.traj_idx < 0) | (self.traj_idx >= traj.n_traj)):  # no chunk may run if one cannot
                 raise ValueError(f"traj_idx out of range for {traj.n_traj} trajectories: {self.traj_idx}")
             bounds = [self.n * i // threads for i in range(threads + 1)]
-            pool = _thread_pool(threads)
+            pool = thread_pool(threads)
             codes = list(pool.map(lambda i: self._run_chunk(bounds[i], bounds[i + 1], data, n_steps, stats, rec), range(threads)))
         if min(codes) != 0:  # the kernel ran nothing: a row out of range
             raise ValueError(f"traj_idx out of range for {traj.n_traj} trajectories: {self.traj_idx}")

@@ -53,7 +53,7 @@ def _derivs(q, w, J, r, gg, dq, dw):
     dw[2] = t3 / J[2]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def integrate_attitude(q0, w0, J, dt, n_steps, substeps, orbit_p, gg, q_out, w_out, w_mean_out):
     """RK4 over ``n_steps`` intervals of ``dt`` [s] (``substeps`` RK4 steps each).
 

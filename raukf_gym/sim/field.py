@@ -101,7 +101,7 @@ def _schmidt_legendre(theta_rad, nmax, P, dP):
             dP[n, m] *= S[n, m]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def sh_field_ecef_nT(r_ecef_km, g, h, out):
     """Internal field ``B_E`` [nT] at ECEF positions ``r_ecef_km: (N, 3)`` -> ``out: (N, 3)``."""
     nmax = g.shape[0] - 1

@@ -130,7 +130,7 @@ def _random_quaternion(rng: np.random.Generator) -> np.ndarray:
     return q if q[3] >= 0 else -q
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rotate_rows(q, v, out):
     for k in range(q.shape[0]):
         rotate(q[k], v[k], out[k])

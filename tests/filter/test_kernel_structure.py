@@ -97,3 +97,21 @@ def test_out_of_range_row_runs_nothing_in_any_chunk(short_trajectories):
     with pytest.raises(ValueError, match="traj_idx out of range"):
         bf.run(short_trajectories, 2000)
     assert np.all(bf.step == 0)
+
+
+def test_vector_env_is_the_same_on_one_and_two_threads(monkeypatch):
+    """Batched resets generate truths on the filter threads; the episodes must not change."""
+    from raukf_gym.envs.vector_env import RAUKFVectorEnv
+
+    runs = []
+    for threads in ("1", "2"):
+        monkeypatch.setenv(batch.THREADS_ENV, threads)
+        venv = RAUKFVectorEnv(4, max_episode_steps=3)
+        obs, _ = venv.reset(seed=7)
+        rng = np.random.default_rng(0)
+        seen = [obs]
+        for _ in range(7):  # two autoresets of every slot
+            obs, reward, term, trunc, _ = venv.step(rng.uniform(-1, 1, venv.action_space.shape).astype(np.float32))
+            seen += [obs, reward[:, None], (term | trunc)[:, None].astype(float)]
+        runs.append(np.concatenate(seen, axis=1))
+    np.testing.assert_array_equal(runs[0], runs[1])
