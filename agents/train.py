@@ -474,7 +474,9 @@ def train_seeds(args: Args, seeds: list[int], out: str | None, force: bool, comm
             )
 
     rep = run_campaign(jobs, backend, workers, ray_address, on_done=done)
-    write_json_atomic(os.path.join(parent, "campaign.json"), {"command": command, **rep.summary(), "runs": [r.value for r in rep.results if r.ok]})
+    # run directories relative to the campaign's: the folder can be moved or shipped whole
+    runs = [{**r.value, "run_dir": os.path.relpath(r.value["run_dir"], parent)} for r in rep.results if r.ok]
+    write_json_atomic(os.path.join(parent, "campaign.json"), {"command": command, **rep.summary(), "runs": runs})
     from raukf_gym.plots import seed_learning_curves
 
     seed_learning_curves([r.value["run_dir"] for r in rep.results if r.ok], os.path.join(parent, "learning_curves.png"))

@@ -386,7 +386,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     add_config_args(p, Args, "configs/agents/tune.yaml")
     p.add_argument("--out", default=None, metavar="DIR", help="output directory, relative to the working directory (default: a new runs/tune__<time>)")
-    p.add_argument("--force", action="store_true", help="write into --out even if it is not empty (a study in its default storage is replaced by a new one)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into --out even if it is not empty: the old run's results are removed first, and a study in its default storage is replaced by a new one",
+    )
     p.add_argument(
         "--storage",
         default="",
@@ -419,8 +423,12 @@ def run(ns: argparse.Namespace, command: str) -> int:
         args = load_args(Args, ns.config, ns.overrides)
         out = check_out_dir(ns.out or default_out("tune"), force=ns.force)
         storage, study_name = ns.storage, ns.study_name
-        if ns.force and not storage:
-            for name in ("study.journal", "tune.json"):  # --force starts a new study in the run's own default storage
+        if ns.force:
+            # --force starts a new run: no result of the old one may stand next to it (an interrupted
+            # new study would otherwise leave the old best_constant.json looking like its result),
+            # and a new study in the run's own default storage
+            old = ["best_constant.json", "trials.csv", "tuning.png"] + ([] if storage else ["study.journal", "tune.json"])
+            for name in old:
                 if os.path.isfile(os.path.join(out, name)):
                     os.unlink(os.path.join(out, name))
     tune(

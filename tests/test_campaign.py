@@ -85,6 +85,7 @@ def test_a_training_seed_is_the_same_run_on_both_backends(tmp_path, tiny_env_con
         assert read_policy_files(str(tmp_path / "local" / f"tiny__{seed}")).model != b""
     camp = json.load(open(tmp_path / "ray" / "campaign.json"))
     assert camp["completed"] == 2 and {r["seed"] for r in camp["runs"]} == {3, 5}
+    assert all(not os.path.isabs(r["run_dir"]) and os.path.isfile(tmp_path / "ray" / r["run_dir"] / "config.yaml") for r in camp["runs"])
 
 
 def _completed(storage_path):

@@ -81,6 +81,21 @@ def test_bad_training_args_give_one_line_and_write_nothing(tmp_path, capsys, ove
     assert not out.exists()
 
 
+def test_tune_force_removes_the_old_results_before_it_starts(tmp_path, tiny_env_config, monkeypatch):
+    for name in ("best_constant.json", "trials.csv", "tuning.png", "study.journal", "tune.json", "notes.txt"):
+        (tmp_path / name).write_text("old run")
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tune_mod, "tune", interrupted)
+    argv = as_set((f"env_config={tiny_env_config}", "n_trials=2", "episodes=1"))
+    from raukf_gym.cli import EXIT_INTERRUPTED
+
+    assert tune_mod.main([*argv, "--out", str(tmp_path), "--force", "--quiet"]) == EXIT_INTERRUPTED
+    assert sorted(os.listdir(tmp_path)) == ["notes.txt"]  # the old run's results are gone, a foreign file stays
+
+
 def test_tune_finds_a_setting_and_writes_its_files(tmp_path, tiny_env_config):
     argv = as_set((f"env_config={tiny_env_config}", "n_trials=6", "episodes=3", "n_jobs=1"))
     assert cli_main(["tune", *argv, "--out", str(tmp_path), "--force", "--quiet"]) == 0
