@@ -99,6 +99,7 @@ def main() -> None:
     args = ap.parse_args()
     from raukf_gym.filter.batch import THREADS_ENV
 
+    user_threads = os.environ.get(THREADS_ENV)
     os.environ[THREADS_ENV] = "1"
     s = bench_single(args.seconds)
     rows = [("single env (gymnasium.make, wrappers included), 1 thread", s["env_steps_s"], s["filter_steps_s"])]
@@ -112,7 +113,10 @@ def main() -> None:
             rows.append((f"vector env, N = {n}, {threads} thread{'s' if threads > 1 else ''}", v["env_steps_s"], v["filter_steps_s"]))
             if n == 64:
                 at64[threads] = v["filter_steps_s"]
-    del os.environ[THREADS_ENV]
+    if user_threads is None:
+        del os.environ[THREADS_ENV]
+    else:
+        os.environ[THREADS_ENV] = user_threads
     k = EnvConfig().interval_steps
     lines = [
         f"Command: `python benchmarks/perf_env.py` on {time.strftime('%Y-%m-%d', time.gmtime())}, "

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from raukf_gym.envs.config import EnvConfig
-from raukf_gym.envs.post import N_OBS  # noqa: F401  (re-exported for the tests)
+from raukf_gym.envs.layout import N_OBS  # noqa: F401  (re-exported for the tests)
 
 N_ACT = len(EnvConfig().action.learned())  # gamma, chi2_threshold, pf_threshold, pf_cap_deg_h, pf_refractory_s
 

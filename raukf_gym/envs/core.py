@@ -138,9 +138,7 @@ class EnvCore:
         self._zero_stats = np.zeros((n_f, K.N_STATS))
         self._rows = np.arange(self.n)
         self._hist_cols = np.array([I_T, I_RMSE, I_REF_RMSE, I_G, I_THR])
-        # per slot: previous nis_mean, its slow average, anomaly time [s], slow gyro-bias move, the
-        # bias estimates at the start of the interval (gyro 3, magnetometer 3), and the sum and
-        # count of the reference filter's interval MSEs, the learner's sum and the return so far (reward scales)
+        # per slot, between env steps: the columns of raukf_gym.envs.layout.MEMORY_TABLE
         self._memory = np.zeros((self.n, N_MEMORY))
         self._post_args: tuple | None = None
         # the reference filters (rows n..2n-1) run the paper settings, or with reference
@@ -170,7 +168,7 @@ class EnvCore:
         ``rng``, then the truths are generated on the filter threads (each truth depends only on
         its scenario and seed, so the result is the same on any number of threads)."""
         plans = [self._plan_reset(int(i), rng, seed, options) for i, rng, seed in zip(ids, rngs, seeds)]
-        threads = min(filter_threads(), len(plans))
+        threads = max(1, min(filter_threads(), len(plans)))  # no plans (an all-false reset mask): nothing to do
         for lo in range(0, len(plans), threads):  # `threads` truths in memory at a time
             group = plans[lo : lo + threads]
             if threads > 1:

@@ -67,8 +67,6 @@ from raukf_gym.filter import kernel as K
 from raukf_gym.filter import process_fault as PF
 from raukf_gym.quaternion import error_rotation_vector
 
-__all__ = ["N_OBS", "ELAPSED_CAP_S", "map_actions", "post_step"]
-
 #: info columns: name -> (first column, width, kind) ; kind 'f' float, 'b' bool
 INFO_LAYOUT: dict[str, tuple[int, int, str]] = {}
 _c = 0
@@ -300,13 +298,12 @@ def _clip_obs(o, low, high):
 
 
 @njit(cache=True)
-def _episode_gain_term(b, n, st, fl, mem, rc):
+def _episode_gain_term(b, n, st, s1, fl, mem, rc):
     """episode_gain: the return so far is c (1 - A_c / R_c) over the c scored intervals (A, R: the
     learner's and the reference's summed interval MSEs); each reward is its increment, so the
-    episode's return is N (1 - MSE / MSE_ref) over the scored window."""
+    episode's return is N (1 - MSE / MSE_ref) over the scored window. ``s1``: the interval's
+    steps (at least 1)."""
     diverged = fl.diverged
-    steps = st[b, K.ST_STEPS]
-    s1 = steps if steps > 1.0 else 1.0
     if diverged[b]:
         return -rc.clip * max(rc.n_scored - mem[M_REF_COUNT], 1.0)  # this and every scored interval left, at the bound
     if fl.step[b] - rc.interval < rc.score_from:
@@ -331,7 +328,7 @@ def _reward(b, n, use_ref, st, fl, mem, rc):
     s1 = steps if steps > 1.0 else 1.0
     a_log = _mean_log_err(st, b)
     if use_ref and rc.kind == RK_EPISODE_GAIN:
-        term = _episode_gain_term(b, n, st, fl, mem, rc)
+        term = _episode_gain_term(b, n, st, s1, fl, mem, rc)
     elif use_ref and rc.kind == RK_RELATIVE_MSE:
         # squared-error gain over the paper filter in units of the paper filter's mean squared
         # error over this episode's intervals after the hold: intervals weigh in as they weigh in

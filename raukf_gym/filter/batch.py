@@ -48,6 +48,7 @@ THREADS_ENV = "RAUKF_GYM_THREADS"
 #: below this many filter steps in a call (about 3 ms of work) the batch runs on the calling thread
 MIN_STEPS_PER_THREAD = 2000
 _pool: ThreadPoolExecutor | None = None
+_pool_size = 0
 _pool_lock = threading.Lock()
 
 
@@ -82,10 +83,10 @@ def filter_threads() -> int:
 
 def thread_pool(n: int) -> ThreadPoolExecutor:
     """The process's shared pool of at least ``n`` threads (kernel chunks, truth generation)."""
-    global _pool
+    global _pool, _pool_size
     with _pool_lock:
-        if _pool is None or _pool._max_workers < n:
-            _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="raukf-filter")
+        if _pool is None or _pool_size < n:
+            _pool, _pool_size = ThreadPoolExecutor(max_workers=n, thread_name_prefix="raukf-filter"), n
         return _pool
 
 
@@ -300,6 +301,4 @@ class BatchFilter:
             )
             bundles = self._bundles[(lo, hi)] = (state, settings)
         consts = K.FilterConstants(float(self.cfg.sigma_point_lambda), self.dt_s, self.q_floor, float(self.err_floor_deg), self.pf_const)
-        if lo == 0 and hi == self.n:
-            return K.run_batch(bundles[0], bundles[1], consts, data, n_steps, stats, rec)
         return K.run_batch(bundles[0], bundles[1], consts, data, n_steps, stats[lo:hi], rec[lo:hi])

@@ -511,3 +511,14 @@ def dataclasses_replace(obj, **kw):
     import dataclasses
 
     return dataclasses.replace(obj, **kw)
+
+
+def test_vector_env_reset_mask_may_select_no_env():
+    """A reset of no sub-env changes nothing (the batched truth generation has no work)."""
+    from raukf_gym.envs.vector_env import RAUKFVectorEnv
+
+    venv = RAUKFVectorEnv(3)
+    obs0, _ = venv.reset(seed=1)
+    obs, info = venv.reset(options={"reset_mask": np.zeros(3, bool)})
+    assert not info["_t_s"].any()
+    np.testing.assert_array_equal(obs, obs0)
