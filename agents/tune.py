@@ -243,17 +243,29 @@ def tune_worker(args: dict, storage: str, study_name: str, worker: int = 0, verb
     _fail_dead_trials(study, resume and worker == 0)
     dists = search.distributions()
     n_done = lambda: len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))  # noqa: E731
+    live_states = (TrialState.COMPLETE, TrialState.RUNNING, TrialState.WAITING)  # finished, or some worker's
     bar = Progress(a.n_trials, "tune", "trial", enabled=verbose)
     bar.update(n_done(), "resuming" if n_done() else "")
     mine = 0
     host, pid = socket.gethostname(), os.getpid()
     with ThreadPoolExecutor(max_workers=a.n_jobs) as pool:
         while True:
-            busy = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.RUNNING, TrialState.WAITING)))
+            busy = len(study.get_trials(deepcopy=False, states=live_states))
             k = min(a.n_jobs, a.n_trials - busy)
             if k <= 0:
                 break
             trials = [study.ask(dists) for _ in range(k)]
+            # another worker may have counted the same free places: the storage numbers every
+            # trial once, so only the first n_trials live ones (by number) run, and a trial past
+            # them is given back unrun (pruned; the results read the complete trials only)
+            live = sorted(t.number for t in study.get_trials(deepcopy=False, states=live_states))
+            keep = set(live[: a.n_trials])
+            for tr in trials:
+                if tr.number not in keep:
+                    study.tell(tr, state=TrialState.PRUNED)
+            trials = [tr for tr in trials if tr.number in keep]
+            if not trials:
+                break
             for tr in trials:
                 tr.set_user_attr("host", host)
                 tr.set_user_attr("pid", pid)
@@ -261,9 +273,9 @@ def tune_worker(args: dict, storage: str, study_name: str, worker: int = 0, verb
             values = list(pool.map(lambda tr: search.score(tr.params), trials))
             for tr, v in zip(trials, values):
                 study.tell(tr, v)
-            mine += k
+            mine += len(trials)
             best = search.values_of(study.best_params)
-            bar.update(k, f"best {study.best_value:.4f} deg (" + ", ".join(f"{n} {x:.3g}" for n, x in best.items()) + ")")
+            bar.update(len(trials), f"best {study.best_value:.4f} deg (" + ", ".join(f"{n} {x:.3g}" for n, x in best.items()) + ")")
     bar.close()
     return {"worker": worker, "trials": mine}
 

@@ -147,6 +147,33 @@ def test_a_stale_journal_lock_is_released_after_its_grace_period(tmp_path):
     assert not os.path.lexists(str(path) + ".lock")
 
 
+def test_a_worker_gives_back_a_trial_another_worker_took_the_last_place_for(tmp_path, tiny_env_config, monkeypatch):
+    """Two workers can both count one free place; the trial numbered past n_trials is not run."""
+    import optuna
+    from optuna.trial import TrialState
+
+    from raukf_gym.agents.tune import open_storage, tune_worker
+
+    url = f"journal:{tmp_path / 'study.journal'}"
+    study = optuna.create_study(study_name="s", storage=open_storage(url), direction="minimize")
+    for v in (1.0, 2.0):
+        study.add_trial(optuna.trial.create_trial(params={}, distributions={}, value=v))
+    other = optuna.load_study(study_name="s", storage=open_storage(url))
+    real_ask = optuna.Study.ask
+    taken = []
+
+    def ask_after_the_other_worker(self, *args, **kwargs):
+        if not taken:  # the other worker asks between this worker's count and its ask
+            taken.append(real_ask(other))
+        return real_ask(self, *args, **kwargs)
+
+    monkeypatch.setattr(optuna.Study, "ask", ask_after_the_other_worker)
+    args = {"env_config": tiny_env_config, "n_trials": 3, "episodes": 1, "base_seed": 0, "seed": 0, "n_jobs": 1}
+    assert tune_worker(args, url, "s", worker=1)["trials"] == 0
+    states = [t.state for t in optuna.load_study(study_name="s", storage=open_storage(url)).trials]
+    assert states == [TrialState.COMPLETE, TrialState.COMPLETE, TrialState.RUNNING, TrialState.PRUNED]
+
+
 @pytest.mark.slow
 def test_two_workers_share_one_study(tmp_path, tiny_env_config):
     out = tmp_path / "tune2"
