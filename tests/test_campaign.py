@@ -151,7 +151,6 @@ def test_a_worker_gives_back_a_trial_another_worker_took_the_last_place_for(tmp_
     """Two workers can both count one free place; the trial numbered past n_trials is not run."""
     import optuna
     from optuna.trial import TrialState
-
     from raukf_gym.agents.tune import open_storage, tune_worker
 
     url = f"journal:{tmp_path / 'study.journal'}"
