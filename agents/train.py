@@ -50,7 +50,7 @@ WARM_STARTS = ("zero_action", "none")
 class Args:
     name: str = arg("ppo_main", "run name: the default run directory is runs/<name>__<seed>__<time>")
     algo: str = arg("ppo", "ppo or sac")
-    env_config: str = arg("configs/scenarios/train.yaml", "EnvConfig YAML of the training env (raukf_gym/RAUKF-v1 defaults)")
+    env_config: str = arg("configs/scenarios/train.yaml", "EnvConfig YAML of the training env (raukf_gym/RAUKF-v2 defaults)")
     n_envs: int = arg(64, "sub-envs of the natively batched vector env")
     total_timesteps: int = arg(1_000_000, "env steps (decision intervals) to train for, over all sub-envs")
     max_minutes: float = arg(45.0, "[min] wall-clock budget: training stops (and saves) when it is used up")

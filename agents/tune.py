@@ -80,21 +80,21 @@ class EpisodeSet:
             bf.R[:] = np.array([np.eye(3) * s.magnetometer.sigma_nT**2 for s in self.scenarios])
         cfg = self.cfg
         N = self.traj.n_steps
-        n_hold = min(cfg.startup_hold_steps, N)  # as the env: the paper settings until then
+        n_hold = min(cfg.startup_hold_steps, N)  # as the env: the held parameters at the paper's until then
         err_sq = np.zeros(n)
         steps = np.zeros(n)
         t = 0
         for t_end in sorted({n_hold, N // 4, N}):  # segments: held or not, scored (after N/4) or not
             if t_end <= t:
                 continue
-            if t >= n_hold:
-                v = {**cfg.paper_values(), **values}
-                on = bool(np.isfinite(v["pf_threshold"]))
-                bf.set_params(
-                    gamma=v["gamma"], chi2_threshold=v["chi2_threshold"], mu=int(round(v["mu"])),
-                    pf_on=on, pf_threshold=v["pf_threshold"] if on else cfg.filter.process_fault.threshold,
-                    pf_cap_deg_h=v["pf_cap_deg_h"], pf_refractory_s=v["pf_refractory_s"],
-                )  # fmt: skip
+            in_force = {k: x for k, x in values.items() if t >= n_hold or not getattr(cfg.action, k).hold}
+            v = {**cfg.paper_values(), **in_force}
+            on = bool(np.isfinite(v["pf_threshold"]))
+            bf.set_params(
+                gamma=v["gamma"], chi2_threshold=v["chi2_threshold"], mu=int(round(v["mu"])),
+                pf_on=on, pf_threshold=v["pf_threshold"] if on else cfg.filter.process_fault.threshold,
+                pf_cap_deg_h=v["pf_cap_deg_h"], pf_refractory_s=v["pf_refractory_s"], q_max_ratio=v["q_max_ratio"],
+            )  # fmt: skip
             st = bf.run(self.traj, t_end - t).stats
             if t >= N // 4:
                 err_sq += st[:, K.ST_ERR_SQ_SUM]
@@ -141,13 +141,18 @@ class Search:
         return float(np.mean(self.episodes.rmse(self.values_of(params))))
 
     def seed_trials(self) -> list[dict]:
-        """Trials every study starts with: the paper setting (response off), and the process-fault
-        response at the filter config's settings (raukf_pf)."""
+        """Trials every study starts with: the paper setting (response off, no Q ceiling), the
+        process-fault response at the filter config's settings (raukf_pf), and that with the
+        adapted Q capped at Q0 (``q_max_ratio`` 1)."""
         a, c = self.action, self.centers
         out = [{f"a_{k}": 0.0 for k in self.learned}]
+        targets = []
         if "pf_threshold" in self.learned:
             pf = self.env_cfg.filter.process_fault
-            target = {"pf_threshold": pf.threshold, "pf_cap_deg_h": pf.bump_cap_deg_h, "pf_refractory_s": pf.refractory_s}
+            targets.append({"pf_threshold": pf.threshold, "pf_cap_deg_h": pf.bump_cap_deg_h, "pf_refractory_s": pf.refractory_s})
+        if "q_max_ratio" in self.learned and a.q_max_ratio.lo <= 1.0 <= a.q_max_ratio.hi:
+            targets.append({**(targets[0] if targets else {}), "q_max_ratio": 1.0})
+        for target in targets:
             out.append({f"a_{k}": float(getattr(a, k).to_action(target[k], c[k])) if k in target else 0.0 for k in self.learned})
         return out
 

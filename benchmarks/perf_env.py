@@ -48,7 +48,7 @@ def bench_vector(n: int, seconds: float) -> dict:
 
 
 def bench_single(seconds: float) -> dict:
-    env = gym.make("raukf_gym/RAUKF-v1")
+    env = gym.make("raukf_gym/RAUKF-v2")
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     k = env.unwrapped.cfg.interval_steps
@@ -121,7 +121,7 @@ def main() -> None:
     lines = [
         f"Command: `python benchmarks/perf_env.py` on {time.strftime('%Y-%m-%d', time.gmtime())}, "
         f"{platform.machine()}, {args.seconds:.0f} s per case, the filter kernel on 1 or 2 threads (`RAUKF_GYM_THREADS`), random actions, "
-        f"RAUKF-v1 defaults: {k} filter steps per env step, 20000-s episodes (200 env steps), each reset generates "
+        f"RAUKF-v2 defaults: {k} filter steps per env step, 20000-s episodes (200 env steps), each reset generates "
         "a new truth trajectory (counted in the time).",
         "",
         "| case | env steps/s | agent filter steps/s | all filter steps/s (agent + paper reference) |",

@@ -186,7 +186,7 @@ def report(s: dict, rows: list[dict], command: str, num_envs: int, episode_s: fl
         f"{s['rss_end_mib']:.0f} / {s['rss_peak_mib']:.0f} MiB |",
         "",
         "Lost episodes are the filter's answer to what it cannot ride out: the filter's R is built for 300 nT while the soak's noise reaches "
-        "3000 nT, where the Q adaptation runs away (docs/algorithm.md, section 10; RAUKF-v1 no longer tells the filter the true noise; the RAUKF-v0 "
+        "3000 nT, where the Q adaptation runs away (docs/algorithm.md, section 10; RAUKF-v2 no longer tells the filter the true noise; the RAUKF-v0 "
         "soak, whose filter knew it, lost 5.9 %), faults up to 10x the trained sizes, and random actions that include thresholds "
         "of 1 (most samples flagged, R inflated) and gamma 1. The env reports them, every evaluation counts them, none of them is an error of the code.",
         "",

@@ -53,6 +53,7 @@ filter:
     q_gb_rad2_s2: 1.0e-22
     q_mb_nT2: 1.0e-06
   gamma: 0.01                    # not readable; spec default (0.1 is too noisy)
+  q_max_ratio: null              # beyond the paper: ceiling of the adapted Q's diagonal, x Q0 (null: none)
   alpha: 0.01                    # not readable; chi2(3) threshold 11.34
   mu: 15                         # not readable; spec default
   mu_max: 64

@@ -1,6 +1,6 @@
 """raukf-gym: RAUKF attitude estimation for a nanosatellite, as a Gymnasium environment.
 
-Importing the package registers ``raukf_gym/RAUKF-v1`` and ``raukf_gym/RAUKFPaper-v1``.
+Importing the package registers ``raukf_gym/RAUKF-v2`` and ``raukf_gym/RAUKFPaper-v2``.
 """
 
 __version__ = "0.1.0"

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from raukf_gym.atomic import write_csv_atomic, write_json_atomic, write_text_atomic
-from raukf_gym.envs.config import EnvConfig, ScenarioDistribution, draw_scenario, env_config_from
+from raukf_gym.envs.config import ACTION_NAMES, OFF_AT_ZERO_NAMES, EnvConfig, ScenarioDistribution, draw_scenario, env_config_from
 from raukf_gym.metrics import LOST_BOUND_DEG, LOST_ERROR_DEG
 from raukf_gym.paths import resolve_input
 from raukf_gym.sim.faults import FaultConfig
@@ -216,7 +216,7 @@ def run_dirs_of(path: str) -> list[str]:
 
 POLICY_SPECS = (
     "paper, ukf, q_only, r_only, oracle, process_fault, random, "
-    "constant:gamma=G,chi2_threshold=T[,mu=M,pf_threshold=Z,pf_cap_deg_h=C,pf_refractory_s=S], best_constant[:FILE], model:RUN_DIR[@best]"
+    "constant:gamma=G,chi2_threshold=T[,mu=M,pf_threshold=Z,pf_cap_deg_h=C,pf_refractory_s=S,q_max_ratio=R], best_constant[:FILE], model:RUN_DIR[@best]"
 )
 
 
@@ -226,14 +226,16 @@ def _constant_kwargs(spec: str) -> dict[str, float]:
     for part in body.split(","):
         k, eq, v = part.partition("=")
         k = k.strip()
-        if not eq or k not in ("gamma", "chi2_threshold", "mu", "pf_threshold", "pf_cap_deg_h", "pf_refractory_s"):
-            raise ConfigError(f"policy {spec!r}: {part.strip()!r} must be gamma=G, chi2_threshold=T, mu=M, pf_threshold=Z, pf_cap_deg_h=C or pf_refractory_s=S")
+        if not eq or k not in ACTION_NAMES:
+            raise ConfigError(
+                f"policy {spec!r}: {part.strip()!r} must be gamma=G, chi2_threshold=T, mu=M, pf_threshold=Z, pf_cap_deg_h=C, pf_refractory_s=S or q_max_ratio=R"
+            )
         try:
             x = float(v)
         except ValueError:
             raise ConfigError(f"policy {spec!r}: {k} = {v.strip()!r} is not a number") from None
-        if not np.isfinite(x) and not (k == "pf_threshold" and x == np.inf):
-            raise ConfigError(f"policy {spec!r}: {k} = {v.strip()!r} must be finite (pf_threshold=inf: the response off)")
+        if not np.isfinite(x) and not (k in OFF_AT_ZERO_NAMES and x == np.inf):
+            raise ConfigError(f"policy {spec!r}: {k} = {v.strip()!r} must be finite (pf_threshold=inf: the response off; q_max_ratio=inf: no Q ceiling)")
         kw[k] = x
     for k in ("gamma", "chi2_threshold"):
         if k not in kw:

@@ -13,7 +13,7 @@ which the evaluation passes to ``env.reset(options={"variant": ...})``.
 | `q_only` | AUKF (Q-adaptation only) | 0 (paper gamma) |
 | `r_only` | RUKF (R-adaptation only) | 0 (paper threshold) |
 | `oracle` | UKF with the analytic Q | ignored |
-| `constant(gamma, threshold[, mu, pf_threshold, pf_cap_deg_h, pf_refractory_s])` | RAUKF | the action that maps to these values |
+| `constant(gamma, threshold[, mu, pf_threshold, pf_cap_deg_h, pf_refractory_s, q_max_ratio])` | RAUKF | the action that maps to these values |
 | `process_fault` | RAUKF + process-fault response | the paper's gamma and threshold, the response on at the filter config's settings (the benchmark's `raukf_pf`) |
 | `random` | RAUKF | uniform in [-1, 1], seeded |
 """
@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from raukf_gym.envs.config import EnvConfig
+from raukf_gym.envs.config import OFF_AT_ZERO_NAMES, EnvConfig
 
 
 class Policy:
@@ -81,7 +81,9 @@ class OraclePolicy(Policy):
 
 
 class ConstantPolicy(Policy):
-    """Fixed (gamma, threshold[, mu]) throughout: the static baseline (e.g. the tuned constant)."""
+    """Fixed settings throughout (gamma, threshold and any other learnable parameter; the rest at
+    action 0): the static baseline (e.g. the tuned constant). ``pf_threshold`` and ``q_max_ratio``
+    take inf for "none" (response off, no Q ceiling)."""
 
     def __init__(
         self,
@@ -92,6 +94,7 @@ class ConstantPolicy(Policy):
         pf_threshold: float | None = None,
         pf_cap_deg_h: float | None = None,
         pf_refractory_s: float | None = None,
+        q_max_ratio: float | None = None,
     ):
         super().__init__(env_cfg)
         cfg = self.env_cfg
@@ -102,11 +105,12 @@ class ConstantPolicy(Policy):
             "pf_threshold": pf_threshold,
             "pf_cap_deg_h": pf_cap_deg_h,
             "pf_refractory_s": pf_refractory_s,
+            "q_max_ratio": q_max_ratio,
         }
         centers = cfg.centers()
         learned = cfg.action.learned()
         for name, v in values.items():
-            if v is not None and name not in learned and not (name == "pf_threshold" and not np.isfinite(v)):
+            if v is not None and name not in learned and not (name in OFF_AT_ZERO_NAMES and not np.isfinite(v)):
                 raise ValueError(f"constant policy: {name} = {v} is not part of this env's action (action.{name}.learn is false)")
         act = []
         for name in learned:

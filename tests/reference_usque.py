@@ -54,7 +54,7 @@ def omega_matrix(w, dt):
 class ReferenceRAUKF:
     """One filter. ``q_adapt``/``r_adapt`` pick the variant (both False = UKF)."""
 
-    def __init__(self, q, P, Q, R, lam, dt, q_adapt=False, r_adapt=False, gamma=0.01, threshold=11.34, mu=15, floors=(1e-16, 1e-22, 1e-6)):
+    def __init__(self, q, P, Q, R, lam, dt, q_adapt=False, r_adapt=False, gamma=0.01, threshold=11.34, mu=15, floors=(1e-16, 1e-22, 1e-6), ceilings=None):
         self.q = np.array(q, float)
         self.beta = np.zeros(3)
         self.bm = np.zeros(3)
@@ -65,6 +65,7 @@ class ReferenceRAUKF:
         self.q_adapt, self.r_adapt = q_adapt, r_adapt
         self.gamma, self.threshold, self.mu = gamma, threshold, mu
         self.floors = floors
+        self.ceilings = np.full(9, np.inf) if ceilings is None else np.asarray(ceilings, float)  # of diag Q
         self.innovations: list[np.ndarray] = []
         self.nis = np.nan
         self.fault = False
@@ -121,7 +122,7 @@ class ReferenceRAUKF:
                 Qn = self.gamma * Qs + (1 - self.gamma) * self.Q
                 Qp = np.zeros((9, 9))
                 for i in range(9):
-                    Qp[i, i] = max(Qn[i, i], self.floors[i // 3])
+                    Qp[i, i] = max(min(Qn[i, i], self.ceilings[i]), self.floors[i // 3])
                 for i in range(3):
                     bound = np.sqrt(Qp[i, i] * Qp[i + 3, i + 3])
                     c = np.clip(0.5 * (Qn[i, i + 3] + Qn[i + 3, i]), -bound, bound)

@@ -28,6 +28,7 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
         "validation": range(val.base_seed, val.base_seed + val.seeds),
         "test": range(test.base_seed, test.base_seed + test.seeds),
         "test before issue 11": range(1_000_000, 1_000_010),
+        "test of RAUKF-v1 (issue 11)": range(2_000_000, 2_000_010),
         "tuning": range(800_000, 800_048),
         "training env streams": range(0, 1000),
     }

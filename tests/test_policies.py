@@ -9,7 +9,7 @@ from tiny import N_ACT, N_OBS
 
 import raukf_gym  # noqa: F401
 from raukf_gym.envs.config import ActionParam, EnvConfig
-from raukf_gym.envs.post import map_actions
+from raukf_gym.envs.post import N_ACTION_ROWS, map_actions
 from raukf_gym.policies import ConstantPolicy, make_policy
 
 SHORT = dict(episode_duration_s=300.0, decision_interval_s=50.0, startup_hold_s=0.0)
@@ -31,7 +31,7 @@ def test_variants():
 def test_constant_policy_sets_exactly_its_values_in_the_env():
     cfg = EnvConfig(**SHORT)
     p = ConstantPolicy(gamma=0.003, chi2_threshold=25.0, env_cfg=cfg)
-    env = gym.make("raukf_gym/RAUKF-v1", **SHORT)
+    env = gym.make("raukf_gym/RAUKF-v2", **SHORT)
     obs, _ = env.reset(seed=0)
     a, _ = p.predict(obs)
     _, _, _, _, info = env.step(a)
@@ -55,20 +55,22 @@ def _map(a, row, p, center):
     from raukf_gym.filter import process_fault as PF
 
     n = a.size
-    params = np.zeros((6, n))
+    params = np.zeros((N_ACTION_ROWS, n))
     act = np.array(
         [
-            [1e-4, 1.0, 1.0, 0.01, 0.0],
-            [1.0, 1000.0, 1.0, 11.34, 0.0],
-            [2.0, 60.0, 0.0, 15.0, 0.0],
-            [10.0, 1000.0, 1.0, 1.0, 1.0],
-            [5.0, 300.0, 1.0, 60.0, 0.0],
-            [100.0, 1e4, 1.0, 1000.0, 0.0],
+            [1e-4, 1.0, 1.0, 0.01, 0.0, 1.0],
+            [1.0, 1000.0, 1.0, 11.34, 0.0, 1.0],
+            [2.0, 60.0, 0.0, 15.0, 0.0, 1.0],
+            [10.0, 1000.0, 1.0, 1.0, 1.0, 1.0],
+            [5.0, 300.0, 1.0, 60.0, 0.0, 1.0],
+            [100.0, 1e4, 1.0, 1000.0, 0.0, 1.0],
+            [0.25, 1e4, 1.0, 1.0, 1.0, 0.0],
         ]
     )
-    act[row] = [p.lo, p.hi, float(p.log), center, float(p.off_at_zero)]
-    g, t, mu, pfp = np.zeros(n), np.zeros(n), np.zeros(n, np.int64), np.zeros((n, PF.N_PF_PARAM))
-    assert map_actions(a[:, None].copy(), np.array([row]), act, params, np.zeros(n, np.int64), 0.0, np.zeros(6), (g, t, mu, pfp), (64.0, 1.0, 25.0)) == -1
+    act[row] = [p.lo, p.hi, float(p.log), center, float(p.off_at_zero), float(p.hold)]
+    g, t, mu, pfp, qmax = np.zeros(n), np.zeros(n), np.zeros(n, np.int64), np.zeros((n, PF.N_PF_PARAM)), np.zeros(n)
+    out = (g, t, mu, pfp, qmax)
+    assert map_actions(a[:, None].copy(), np.array([row]), act, params, np.zeros(n, np.int64), 0.0, np.zeros(N_ACTION_ROWS), out, (64.0, 1.0, 25.0)) == -1
     return params, pfp
 
 
@@ -97,6 +99,32 @@ def test_the_process_fault_threshold_is_off_at_action_zero():
     np.testing.assert_allclose(p.to_value(a, 1.0)[3:], [1000.0, 100.0, 10.0, 10.0], rtol=1e-7)
     assert np.all(np.isinf(p.to_value(a[:3], 1.0)))
     np.testing.assert_allclose(p.to_action(np.array([np.inf, 1000.0, 100.0, 10.0]), 1.0), [0.0, 0.0, 0.5, 1.0], atol=1e-12)
+
+
+def test_the_q_ceiling_is_none_at_action_zero_and_not_held():
+    """a <= 0: no ceiling (inf, the paper filter); a > 0: 1e4 .. 0.25 x Q0 on a log scale, written to
+    the filter's q_max_ratio; the start-up hold keeps the held rows at the paper values but not it."""
+    from raukf_gym.envs.config import ActionConfig
+    from raukf_gym.envs.post import A_GAMMA, A_Q_MAX
+
+    p = ActionConfig().q_max_ratio
+    assert p.off_at_zero and not p.hold and (p.lo, p.hi) == (0.25, 1e4)
+    a = np.array([-1.0, 0.0, 1e-9, 0.5, 1.0, 2.0])
+    params, _ = _map(a, A_Q_MAX, p, 1.0)
+    assert np.all(np.isinf(params[A_Q_MAX, :2]))
+    np.testing.assert_allclose(params[A_Q_MAX, 2:], [1e4, 50.0, 0.25, 0.25], rtol=1e-7)
+    np.testing.assert_allclose(p.to_action(np.array([np.inf, 1e4, 50.0, 0.25]), 1.0), [0.0, 0.0, 0.5, 1.0], atol=1e-12)
+    # held slots (step 0 < hold 100 samples): gamma goes back to the paper value, the ceiling does not
+    n = 3
+    act = np.array([[1e-4, 1.0, 1.0, 0.01, 0.0, 1.0]] * 6 + [[p.lo, p.hi, 1.0, 1.0, 1.0, 0.0]])
+    params = np.zeros((N_ACTION_ROWS, n))
+    paper = np.full(N_ACTION_ROWS, 0.01)
+    paper[A_Q_MAX] = np.inf
+    out = (np.zeros(n), np.zeros(n), np.zeros(n, np.int64), np.zeros((n, 4)), np.zeros(n))
+    acts = np.array([[1.0, 1.0]] * n)
+    assert map_actions(acts, np.array([A_GAMMA, A_Q_MAX]), act, params, np.zeros(n, np.int64), 100.0, paper, out, (64.0, 1.0, 25.0)) == -1
+    np.testing.assert_array_equal(out[0], 0.01)  # gamma held
+    np.testing.assert_allclose(out[4], 0.25)  # the ceiling in force
 
 
 def test_unknown_policy():

@@ -47,6 +47,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/soak.py": ["--quick"],
         "benchmarks/scaling.py": ["--quick"],
         "benchmarks/detector_sweep.py": ["--quick"],
+        "benchmarks/q_ceiling.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]

@@ -54,7 +54,7 @@ def test_the_installed_wheel_runs_outside_the_repository(wheel_venv):
         "import importlib.util, gymnasium as gym, raukf_gym\n"
         f"assert raukf_gym.__file__.startswith({str(venv)!r}), raukf_gym.__file__\n"
         "assert importlib.util.find_spec('agents') is None\n"
-        "env = gym.make('raukf_gym/RAUKF-v1'); obs, _ = env.reset(seed=0); env.step(env.action_space.sample())\n"
+        "env = gym.make('raukf_gym/RAUKF-v2'); obs, _ = env.reset(seed=0); env.step(env.action_space.sample())\n"
         "print(obs.shape, env.unwrapped.core.max_steps)\n"
     )
     r = subprocess.run([py, "-c", code], cwd=outside, capture_output=True, text=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from raukf_gym.envs.config import EnvConfig
 from raukf_gym.envs.layout import N_OBS  # noqa: F401  (re-exported for the tests)
 
-N_ACT = len(EnvConfig().action.learned())  # gamma, chi2_threshold, pf_threshold, pf_cap_deg_h, pf_refractory_s
+N_ACT = len(EnvConfig().action.learned())  # gamma, chi2_threshold, pf_threshold, pf_cap_deg_h, pf_refractory_s, q_max_ratio
 
 TINY_ENV = {"episode_duration_s": 1000.0, "decision_interval_s": 100.0}  # 10 env steps per episode
 

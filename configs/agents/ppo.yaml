@@ -1,4 +1,4 @@
-# PPO on the natively batched RAUKF-v1 vector env (raukf-gym train --config configs/agents/ppo.yaml).
+# PPO on the natively batched RAUKF-v2 vector env (raukf-gym train --config configs/agents/ppo.yaml).
 # Action 0 is the best constant setting and the reward the episode's gain over it
 # (configs/scenarios/train_best_constant.yaml); the warm start makes the untrained policy that setting.
 # Several training seeds: raukf-gym train --config configs/agents/ppo.yaml --seeds 0 1 2 --workers 2
@@ -6,7 +6,7 @@ name: ppo_main
 algo: ppo
 env_config: configs/scenarios/train_best_constant.yaml
 n_envs: 64
-total_timesteps: 2000000      # env steps of 100 s (decision intervals)
+total_timesteps: 600000       # env steps of 100 s (decision intervals): what fits max_minutes here (see results/README.md)
 max_minutes: 30.0             # a safety stop: the step budget ends it first on this machine
 seed: 0
 algo_kwargs:
@@ -30,6 +30,6 @@ warm_start: zero_action       # the untrained policy outputs exactly action 0
 eval_suite: configs/scenarios/validation.yaml   # checkpoint selection and learning curves (never the test suite)
 eval_seeds: 3                 # validation seeds per scenario
 selection_tolerance: 0.03     # best model: every validation scenario within 3 % of action 0, then the lowest suite mean
-checkpoint_every_steps: 100000
+checkpoint_every_steps: 200000
 torch_threads: 1
 progress_bar: true

@@ -1,4 +1,4 @@
-# SAC on the RAUKF-v1 vector env (raukf-gym train --config configs/agents/sac.yaml)
+# SAC on the RAUKF-v2 vector env (raukf-gym train --config configs/agents/sac.yaml)
 name: sac_main
 algo: sac
 env_config: configs/scenarios/train.yaml

@@ -2,10 +2,11 @@
 # no development decision, checkpoint selection or hyperparameter choice uses it (those use
 # configs/scenarios/validation.yaml, the same scenarios on other seeds). Every policy runs every
 # scenario on the same seeds (paired). The paper scenarios are fixed; the others draw per seed.
-# Earlier suites (base_seed 1000000, fewer scenarios) informed development: results/README.md.
+# Earlier suites informed development (results/README.md): base_seed 1000000 (fewer scenarios),
+# and 2000000, whose RAUKF-v1 campaign showed the R-mismatch loss the Q ceiling of RAUKF-v2 answers.
 env_config: configs/scenarios/train.yaml   # action ranges, decision interval and filter of training
 seeds: 10
-base_seed: 2000000                          # fresh: never used before issue 11's final evaluation
+base_seed: 2500000                          # fresh: never used before the RAUKF-v2 final evaluation
 scenarios:
   - name: paper_nominal
     duration_s: 40000.0

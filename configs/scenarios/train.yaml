@@ -1,4 +1,4 @@
-# Training distribution of raukf_gym/RAUKF-v1 (the env's defaults; tests/envs/test_env.py checks
+# Training distribution of raukf_gym/RAUKF-v2 (the env's defaults; tests/envs/test_env.py checks
 # that this file and raukf_gym.envs.config.EnvConfig() are the same). `scenario` and `filter` are
 # the paper's (configs/paper.yaml); `randomize` draws one episode's variation around them:
 # ranges are [lo, hi], uniform unless marked log-uniform, 'random sign' per axis. At most one fault
@@ -23,6 +23,7 @@ filter:
   initial_q: {q_q_rad2: 3.046174197867086e-07, q_qgb_rad2_s: -4.5692612968006284e-11, q_gb_rad2_s2: 3.046174197867086e-14, q_mb_nT2: 1.0}
   q_floor: {q_q_rad2: 1.0e-16, q_gb_rad2_s2: 1.0e-22, q_mb_nT2: 1.0e-06}
   gamma: 0.01
+  q_max_ratio: null
   alpha: 0.01
   mu: 15
   mu_max: 64
@@ -75,11 +76,12 @@ decision_interval_s: 100.0
 startup_hold_s: 4000.0
 filter_knows_mag_sigma: false
 action:
-  gamma: {learn: true, lo: 0.0001, hi: 1.0, log: true, center: null, off_at_zero: false}
-  chi2_threshold: {learn: true, lo: 1.0, hi: 1000.0, log: true, center: null, off_at_zero: false}
-  mu: {learn: false, lo: 2.0, hi: 60.0, log: false, center: null, off_at_zero: false}
-  pf_threshold: {learn: true, lo: 10.0, hi: 1000.0, log: true, center: null, off_at_zero: true}
-  pf_cap_deg_h: {learn: true, lo: 5.0, hi: 300.0, log: true, center: null, off_at_zero: false}
-  pf_refractory_s: {learn: true, lo: 100.0, hi: 10000.0, log: true, center: null, off_at_zero: false}
+  gamma: {learn: true, lo: 0.0001, hi: 1.0, log: true, center: null, off_at_zero: false, hold: true}
+  chi2_threshold: {learn: true, lo: 1.0, hi: 1000.0, log: true, center: null, off_at_zero: false, hold: true}
+  mu: {learn: false, lo: 2.0, hi: 60.0, log: false, center: null, off_at_zero: false, hold: true}
+  pf_threshold: {learn: true, lo: 10.0, hi: 1000.0, log: true, center: null, off_at_zero: true, hold: true}
+  pf_cap_deg_h: {learn: true, lo: 5.0, hi: 300.0, log: true, center: null, off_at_zero: false, hold: true}
+  pf_refractory_s: {learn: true, lo: 100.0, hi: 10000.0, log: true, center: null, off_at_zero: false, hold: true}
+  q_max_ratio: {learn: true, lo: 0.25, hi: 10000.0, log: true, center: null, off_at_zero: true, hold: false}
 reward: {kind: episode_gain, reference: paper, score_from_fraction: 0.25, clip: null, harm_weight: 4.0, error_floor_deg: 0.001, divergence_penalty: -20.0, nees_weight: 0.0, mag_bias_weight: 0.0}
 record: false

@@ -1,9 +1,10 @@
-# Training distribution of raukf_gym/RAUKF-v1 (train.yaml) with action 0 at the best constant
+# Training distribution of raukf_gym/RAUKF-v2 (train.yaml) with action 0 at the best constant
 # setting (results/tuning/best_constant.json, `raukf-gym tune`; tests/envs/test_env.py checks that
 # the centres below are its values) and the reward relative to that setting: an untrained policy
 # that outputs zeros is the best static baseline, and every reward is a gain (or a loss) over it.
 # The process-fault response stays on (its threshold runs from 10 to 1000, nearly off, with 0 at
-# the tuned 16.6). Everything else, the distribution included, is train.yaml's.
+# the tuned 26.6) and so does the Q ceiling (0.25-10000 x Q0, 0 at the tuned 7.3). Everything
+# else, the distribution included, is train.yaml's.
 scenario:
   duration_s: 40000.0
   dt_s: 1.0
@@ -21,6 +22,7 @@ filter:
   initial_q: {q_q_rad2: 3.046174197867086e-07, q_qgb_rad2_s: -4.5692612968006284e-11, q_gb_rad2_s2: 3.046174197867086e-14, q_mb_nT2: 1.0}
   q_floor: {q_q_rad2: 1.0e-16, q_gb_rad2_s2: 1.0e-22, q_mb_nT2: 1.0e-06}
   gamma: 0.01
+  q_max_ratio: null
   alpha: 0.01
   mu: 15
   mu_max: 64
@@ -73,11 +75,12 @@ decision_interval_s: 100.0
 startup_hold_s: 4000.0
 filter_knows_mag_sigma: false
 action:
-  gamma: {learn: true, lo: 0.0001, hi: 1.0, log: true, center: 0.036281404040243784, off_at_zero: false}
-  chi2_threshold: {learn: true, lo: 1.0, hi: 1000.0, log: true, center: 2.0064018642331085, off_at_zero: false}
-  mu: {learn: false, lo: 2.0, hi: 60.0, log: false, center: null, off_at_zero: false}
-  pf_threshold: {learn: true, lo: 10.0, hi: 1000.0, log: true, center: 16.646553535204227, off_at_zero: false}
-  pf_cap_deg_h: {learn: true, lo: 5.0, hi: 300.0, log: true, center: 64.37153915999752, off_at_zero: false}
-  pf_refractory_s: {learn: true, lo: 100.0, hi: 10000.0, log: true, center: 675.0312521595923, off_at_zero: false}
+  gamma: {learn: true, lo: 0.0001, hi: 1.0, log: true, center: 0.042691161469284776, off_at_zero: false, hold: true}
+  chi2_threshold: {learn: true, lo: 1.0, hi: 1000.0, log: true, center: 1.9716240905517037, off_at_zero: false, hold: true}
+  mu: {learn: false, lo: 2.0, hi: 60.0, log: false, center: null, off_at_zero: false, hold: true}
+  pf_threshold: {learn: true, lo: 10.0, hi: 1000.0, log: true, center: 26.643382342335833, off_at_zero: false, hold: true}
+  pf_cap_deg_h: {learn: true, lo: 5.0, hi: 300.0, log: true, center: 65.52260872380752, off_at_zero: false, hold: true}
+  pf_refractory_s: {learn: true, lo: 100.0, hi: 10000.0, log: true, center: 473.613842851005, off_at_zero: false, hold: true}
+  q_max_ratio: {learn: true, lo: 0.25, hi: 10000.0, log: true, center: 7.3408610462572765, off_at_zero: false, hold: false}
 reward: {kind: episode_gain, reference: action_zero, score_from_fraction: 0.25, clip: null, harm_weight: 4.0, error_floor_deg: 0.001, divergence_penalty: -20.0, nees_weight: 0.0, mag_bias_weight: 0.0}
 record: false

@@ -1,4 +1,4 @@
-# train.yaml (the training distribution of raukf_gym/RAUKF-v1) with the squared-error reward:
+# train.yaml (the training distribution of raukf_gym/RAUKF-v2) with the squared-error reward:
 # each interval scores (paper MSE - agent MSE) / (the paper filter's mean MSE over the episode so
 # far), so intervals count as they count in the episode RMSE. Used by configs/agents/ppo_mse.yaml.
 scenario:
@@ -18,6 +18,7 @@ filter:
   initial_q: {q_q_rad2: 3.046174197867086e-07, q_qgb_rad2_s: -4.5692612968006284e-11, q_gb_rad2_s2: 3.046174197867086e-14, q_mb_nT2: 1.0}
   q_floor: {q_q_rad2: 1.0e-16, q_gb_rad2_s2: 1.0e-22, q_mb_nT2: 1.0e-06}
   gamma: 0.01
+  q_max_ratio: null
   alpha: 0.01
   mu: 15
   mu_max: 64
@@ -70,11 +71,12 @@ decision_interval_s: 100.0
 startup_hold_s: 4000.0
 filter_knows_mag_sigma: false
 action:
-  gamma: {learn: true, lo: 0.0001, hi: 1.0, log: true, center: null, off_at_zero: false}
-  chi2_threshold: {learn: true, lo: 1.0, hi: 1000.0, log: true, center: null, off_at_zero: false}
-  mu: {learn: false, lo: 2.0, hi: 60.0, log: false, center: null, off_at_zero: false}
-  pf_threshold: {learn: true, lo: 10.0, hi: 1000.0, log: true, center: null, off_at_zero: true}
-  pf_cap_deg_h: {learn: true, lo: 5.0, hi: 300.0, log: true, center: null, off_at_zero: false}
-  pf_refractory_s: {learn: true, lo: 100.0, hi: 10000.0, log: true, center: null, off_at_zero: false}
+  gamma: {learn: true, lo: 0.0001, hi: 1.0, log: true, center: null, off_at_zero: false, hold: true}
+  chi2_threshold: {learn: true, lo: 1.0, hi: 1000.0, log: true, center: null, off_at_zero: false, hold: true}
+  mu: {learn: false, lo: 2.0, hi: 60.0, log: false, center: null, off_at_zero: false, hold: true}
+  pf_threshold: {learn: true, lo: 10.0, hi: 1000.0, log: true, center: null, off_at_zero: true, hold: true}
+  pf_cap_deg_h: {learn: true, lo: 5.0, hi: 300.0, log: true, center: null, off_at_zero: false, hold: true}
+  pf_refractory_s: {learn: true, lo: 100.0, hi: 10000.0, log: true, center: null, off_at_zero: false, hold: true}
+  q_max_ratio: {learn: true, lo: 0.25, hi: 10000.0, log: true, center: null, off_at_zero: true, hold: false}
 reward: {kind: relative_mse, clip: 50.0, harm_weight: 1.0, error_floor_deg: 0.001, divergence_penalty: -20.0, nees_weight: 0.0, mag_bias_weight: 0.0}
 record: false

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import gymnasium
 
-ENV_IDS = ("raukf_gym/RAUKF-v1", "raukf_gym/RAUKFPaper-v1")
+ENV_IDS = ("raukf_gym/RAUKF-v2", "raukf_gym/RAUKFPaper-v2")
 
 
 def register_envs() -> None:
-    """Register ``raukf_gym/RAUKF-v1`` and ``raukf_gym/RAUKFPaper-v1`` (and the namespace-free
-    aliases ``RAUKF-v1``, ``RAUKFPaper-v1``, so that ``gymnasium.make("raukf_gym:RAUKF-v1")``
+    """Register ``raukf_gym/RAUKF-v2`` and ``raukf_gym/RAUKFPaper-v2`` (and the namespace-free
+    aliases ``RAUKF-v2``, ``RAUKFPaper-v2``, so that ``gymnasium.make("raukf_gym:RAUKF-v2")``
     works without importing the package first).
 
     No ``max_episode_steps`` is registered: an episode's length is its config's
@@ -19,8 +19,8 @@ def register_envs() -> None:
     adds Gymnasium's TimeLimit for a shorter limit.
     """
     specs = {
-        "RAUKF-v1": ("raukf_gym.envs.raukf_env:RAUKFEnv", "raukf_gym.envs.vector_env:RAUKFVectorEnv"),
-        "RAUKFPaper-v1": ("raukf_gym.envs.raukf_env:RAUKFPaperEnv", "raukf_gym.envs.vector_env:RAUKFPaperVectorEnv"),
+        "RAUKF-v2": ("raukf_gym.envs.raukf_env:RAUKFEnv", "raukf_gym.envs.vector_env:RAUKFVectorEnv"),
+        "RAUKFPaper-v2": ("raukf_gym.envs.raukf_env:RAUKFPaperEnv", "raukf_gym.envs.vector_env:RAUKFPaperVectorEnv"),
     }
     for name, (entry, vector_entry) in specs.items():
         for env_id in (f"raukf_gym/{name}", name):

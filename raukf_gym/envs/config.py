@@ -1,7 +1,7 @@
 """Environment configuration: scenario distribution, decision interval, action, reward.
 
 Loaded from YAML (``configs/envs/*.yaml``) or built in code; validated like every config
-(:mod:`raukf_gym.validation`). The defaults are the training distribution of ``RAUKF-v1``.
+(:mod:`raukf_gym.validation`). The defaults are the training distribution of ``RAUKF-v2``.
 """
 
 from __future__ import annotations
@@ -29,9 +29,14 @@ class ActionParam:
     - log scale: ``center * (hi / center) ** a`` for ``a >= 0``, ``center * (lo / center) ** -a`` below;
     - linear: ``center + a (hi - center)`` for ``a >= 0``, ``center + a (center - lo)`` below
       (mu is rounded to an integer);
-    - ``off_at_zero`` (the process-fault threshold): ``a <= 0`` turns the response off, so action 0
-      is the paper filter; ``a > 0`` turns it on with ``hi * (lo / hi) ** a``, from ``hi`` (so high
-      that it hardly fires) at ``a -> 0+`` down to ``lo`` at ``a = 1``.
+    - ``off_at_zero`` (the process-fault threshold, the Q ceiling): ``a <= 0`` is the paper's
+      "none" (the response off, no ceiling: value inf), so action 0 is the paper filter; ``a > 0``
+      maps to ``hi * (lo / hi) ** a``, from ``hi`` (hardly ever in effect) at ``a -> 0+`` down to
+      ``lo`` at ``a = 1``.
+
+    ``hold``: during ``startup_hold_s`` the parameter keeps the filter config's value whatever the
+    action (settings that can make the acquisition of the initial error converge wrong); else the
+    action's value is in force from the first decision.
     """
 
     learn: bool = param(True, doc="part of the action (else fixed at the filter config value)")
@@ -39,7 +44,8 @@ class ActionParam:
     hi: float = param(1.0, lo=0.0, lo_open=True, doc="value at action +1")
     log: bool = param(True, doc="log-scale mapping")
     center: float | None = param(None, lo=0.0, lo_open=True, doc="value at action 0 (null: the filter config value)")
-    off_at_zero: bool = param(False, doc="a <= 0 turns the process-fault response off; a > 0 maps to hi .. lo (log)")
+    off_at_zero: bool = param(False, doc="a <= 0 is 'none' (process-fault response off, no Q ceiling: inf); a > 0 maps to hi .. lo (log)")
+    hold: bool = param(True, doc="the filter config's value during startup_hold_s, whatever the action")
 
     def check(self, where: str) -> None:
         if not self.lo < self.hi:
@@ -68,7 +74,9 @@ class ActionParam:
 
 
 #: the adaptation parameters an action can set, in action order (the learned ones)
-ACTION_NAMES = ("gamma", "chi2_threshold", "mu", "pf_threshold", "pf_cap_deg_h", "pf_refractory_s")
+ACTION_NAMES = ("gamma", "chi2_threshold", "mu", "pf_threshold", "pf_cap_deg_h", "pf_refractory_s", "q_max_ratio")
+#: the parameters whose ``off_at_zero`` mapping means "none" (inf) at a <= 0
+OFF_AT_ZERO_NAMES = ("pf_threshold", "q_max_ratio")
 
 
 @dataclass(frozen=True)
@@ -78,7 +86,10 @@ class ActionConfig:
     gamma (Q low-pass factor), chi2_threshold (fault test), mu (R window) are the paper's;
     pf_threshold (process-fault detection, ``off_at_zero``: action <= 0 is the response off),
     pf_cap_deg_h (largest gyro-bias bump) and pf_refractory_s (time between detections) set the
-    process-fault response (:mod:`raukf_gym.filter.process_fault`)."""
+    process-fault response (:mod:`raukf_gym.filter.process_fault`); q_max_ratio (``off_at_zero``:
+    action <= 0 is no ceiling, the paper) caps the adapted Q's diagonal at a multiple of Q0's. It
+    is not held during the start-up: an R that is too small makes the paper's Q adaptation run away
+    in the first hour, before the hold ends (issue 11)."""
 
     gamma: ActionParam = param(default_factory=lambda: ActionParam(True, 1e-4, 1.0, True))
     chi2_threshold: ActionParam = param(default_factory=lambda: ActionParam(True, 1.0, 1000.0, True))
@@ -86,13 +97,14 @@ class ActionConfig:
     pf_threshold: ActionParam = param(default_factory=lambda: ActionParam(True, 10.0, 1000.0, True, None, True))
     pf_cap_deg_h: ActionParam = param(default_factory=lambda: ActionParam(True, 5.0, 300.0, True))
     pf_refractory_s: ActionParam = param(default_factory=lambda: ActionParam(True, 100.0, 10000.0, True))
+    q_max_ratio: ActionParam = param(default_factory=lambda: ActionParam(True, 0.25, 10000.0, True, None, True, False))
 
     def check(self, where: str) -> None:
         if self.gamma.hi > 1.0:
             raise ConfigError(f"{where}.gamma.hi = {self.gamma.hi} is out of range: allowed 0 < hi <= 1")
         for name in ACTION_NAMES:
-            if getattr(self, name).off_at_zero and name != "pf_threshold":
-                raise ConfigError(f"{where}.{name}.off_at_zero: only pf_threshold can turn the response off")
+            if getattr(self, name).off_at_zero and name not in OFF_AT_ZERO_NAMES:
+                raise ConfigError(f"{where}.{name}.off_at_zero: allowed only for {' and '.join(OFF_AT_ZERO_NAMES)}")
 
     def learned(self) -> list[str]:
         return [n for n in ACTION_NAMES if getattr(self, n).learn]
@@ -247,7 +259,7 @@ class EnvConfig:
     # a learned tuner that lowers the threshold while the filter is still acquiring a large
     # initial error can make it converge to a wrong attitude; it engages after the acquisition
     startup_hold_s: float = param(
-        4000.0, lo=0.0, hi=1e6, doc="[s] decisions that start before this run the filter config's (paper) gamma, threshold and mu, whatever the action"
+        4000.0, lo=0.0, hi=1e6, doc="[s] decisions that start before this run the filter config's (paper) value of every held parameter (action.*.hold)"
     )
     filter_knows_mag_sigma: bool = param(
         False,
@@ -283,12 +295,13 @@ class EnvConfig:
 
     def centers(self) -> dict[str, float]:
         """The value of each parameter at action 0: its ``center`` or the filter config value
-        (the process-fault threshold: inf, the response off, as in the paper filter)."""
+        (the process-fault threshold and the Q ceiling: inf, none, as in the paper filter)."""
         return {k: (getattr(self.action, k).center or v) for k, v in self.paper_values().items()}
 
     def paper_values(self) -> dict[str, float]:
         """The filter config's settings: the paper's gamma, threshold and mu, the process-fault
-        response off (threshold inf) with the config's cap and refractory time."""
+        response off (threshold inf) with the config's cap and refractory time, the config's Q
+        ceiling (inf: none, the paper)."""
         f = self.filter
         pf = f.process_fault
         return {
@@ -298,6 +311,7 @@ class EnvConfig:
             "pf_threshold": np.inf,
             "pf_cap_deg_h": pf.bump_cap_deg_h,
             "pf_refractory_s": pf.refractory_s,
+            "q_max_ratio": f.q_ceiling_ratio,
         }
 
     @property

@@ -114,7 +114,7 @@ class EnvCore:
         f = cfg.filter
         self.fixed = cfg.paper_values()  # ACTION_NAMES order: the paper filter, process-fault response off
         self.centers = cfg.centers()
-        self._params = np.array([np.full(self.n, v) for v in self.fixed.values()])  # (6, n), ACTION_NAMES rows
+        self._params = np.array([np.full(self.n, v) for v in self.fixed.values()])  # (N_ACTION_ROWS, n), ACTION_NAMES rows
         self.params = {k: self._params[j] for j, k in enumerate(self.fixed)}
         self._paper_params = np.array(list(self.fixed.values()))  # in force during startup_hold_s
         self._hold_steps = float(cfg.startup_hold_steps)
@@ -129,7 +129,8 @@ class EnvCore:
         # render history per slot and env step: t_s, RMS error, reference RMS error, gamma, threshold
         self._history = np.full((self.n, self.max_steps, 5), np.nan)
         a = cfg.action
-        self._act = np.array([[getattr(a, k).lo, getattr(a, k).hi, float(getattr(a, k).log), self.centers[k], float(getattr(a, k).off_at_zero)] for k in ACTION_NAMES])
+        rows = [(getattr(a, k), self.centers[k]) for k in ACTION_NAMES]
+        self._act = np.array([[p.lo, p.hi, float(p.log), c, float(p.off_at_zero), float(p.hold)] for p, c in rows])  # post.AC_* columns
         self._obs_low = OBS_LOW.astype(np.float64)
         self._obs_high = OBS_HIGH.astype(np.float64)
         self._obs = np.zeros((self.n, N_OBS))
@@ -234,10 +235,10 @@ class EnvCore:
         n = self.n  # learners are filter rows 0..n-1
         bf = self.bf
         limits = (self._mu_max, bf.dt_s, cfg_pf_threshold(self.cfg))
-        out = (bf.gamma, bf.chi2_threshold, bf.mu, bf.pf_param[:n])
+        out = (bf.gamma, bf.chi2_threshold, bf.mu, bf.pf_param[:n], bf.q_max_ratio)
         bad = map_actions(a, self._learned_rows, self._act, self._params, bf.step, self._hold_steps, self._paper_params, out, limits)
         if self._ref_action_zero:
-            out = (bf.gamma[n:], bf.chi2_threshold[n:], bf.mu[n:], bf.pf_param[n:])
+            out = (bf.gamma[n:], bf.chi2_threshold[n:], bf.mu[n:], bf.pf_param[n:], bf.q_max_ratio[n:])
             map_actions(self._zero_actions, self._learned_rows, self._act, self._ref_params, bf.step[n:], self._hold_steps, self._paper_params, out, limits)
         if bad >= 0:
             env, j = divmod(bad, self.action_dim)
@@ -276,7 +277,8 @@ class EnvCore:
                 PostFilters(bf.P, bf.Q, bf.q_hat, bf.beta, bf.bm, bf.step, bf.diverged, bf.pf_state),
                 PostTruth(tr.q_BI_true, tr.gyro_bias_true_rad_s, tr.mag_bias_true_nT, tr.fault_mask, tr.mag_nT),
                 PostSettings(
-                    p["gamma"], p["chi2_threshold"], p["mu"], p["pf_threshold"], p["pf_cap_deg_h"], p["pf_refractory_s"], self._act, self.log_p0, self.log_q0
+                    p["gamma"], p["chi2_threshold"], p["mu"], p["pf_threshold"], p["pf_cap_deg_h"], p["pf_refractory_s"], p["q_max_ratio"], self._act,
+                    self.log_p0, self.log_q0,
                 ),
                 PostReward(
                     self.interval, cfg.scenario.dt_s, cfg.decision_interval_s, self._reward_kind, rw.clip_value, rw.harm_weight, rw.nees_weight,

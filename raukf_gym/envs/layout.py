@@ -67,6 +67,7 @@ OBS_TABLE: tuple[ObsEntry, ...] = (
     ObsEntry("pf_threshold", -2.0, 2.0, 1.0, "-", "process-fault threshold in force, on the action scale (0: the response off)"),
     ObsEntry("pf_cap", -2.0, 2.0, 1.0, "-", "largest gyro-bias bump in force, on the action scale"),
     ObsEntry("pf_refractory", -2.0, 2.0, 1.0, "-", "refractory time in force, on the action scale"),
+    ObsEntry("q_max_ratio", -2.0, 2.0, 1.0, "-", "ceiling of the adapted Q (multiple of Q0) in force, on the action scale (0: none, the paper)"),
 )
 N_OBS = len(OBS_TABLE)
 OBS_INDEX: dict[str, int] = {e.name: i for i, e in enumerate(OBS_TABLE)}
@@ -99,6 +100,7 @@ O_PF_LOCKED = OBS_INDEX["pf_locked"]
 O_PF_FIRED = OBS_INDEX["pf_detections"]
 O_PF_SINCE = OBS_INDEX["pf_since_detection"]
 O_PF_THR = OBS_INDEX["pf_threshold"]  # 3 entries: threshold, cap, refractory time
+O_Q_MAX = OBS_INDEX["q_max_ratio"]
 for _first, _names in ((O_NU_MEAN, ("nu_mean_x", "nu_mean_y", "nu_mean_z")), (O_NU_STD, ("nu_std_x", "nu_std_y", "nu_std_z")),
                        (O_LOG_P, ("log_p_attitude", "log_p_gyro_bias", "log_p_mag_bias")), (O_LOG_Q, ("log_q_attitude", "log_q_gyro_bias", "log_q_mag_bias")),
                        (O_PF_Z, ("pf_z_30", "pf_z_100", "pf_z_300")), (O_PF_THR, ("pf_threshold", "pf_cap", "pf_refractory"))):

@@ -56,6 +56,7 @@ from raukf_gym.envs.layout import (
     O_PF_SINCE,
     O_PF_THR,
     O_PF_Z,
+    O_Q_MAX,
     O_R_MEAN,
     O_R_RMS,
     O_THRESHOLD,
@@ -101,15 +102,19 @@ DEG_H_RAD_S = 1.0 / RAD_S_TO_DEG_H
 from raukf_gym.envs.config import REWARD_KINDS  # noqa: E402  (after the tables numba reads)
 
 RK_EPISODE_GAIN, RK_RELATIVE_LOG, RK_RELATIVE_MSE, RK_LOG_ERROR = (REWARD_KINDS.index(k) for k in ("episode_gain", "relative_log", "relative_mse", "log_error"))
-# rows of params (6, n): config.ACTION_NAMES order
-A_GAMMA, A_THRESHOLD, A_MU, A_PF_THRESHOLD, A_PF_CAP, A_PF_REFRACTORY = range(6)
+# rows of params (N_ACTION_ROWS, n): config.ACTION_NAMES order
+A_GAMMA, A_THRESHOLD, A_MU, A_PF_THRESHOLD, A_PF_CAP, A_PF_REFRACTORY, A_Q_MAX = range(7)
+N_ACTION_ROWS = 7
+# columns of the action mapping act (N_ACTION_ROWS, N_ACT_COLS): ActionParam's fields
+AC_LO, AC_HI, AC_LOG, AC_CENTER, AC_OFF0, AC_HOLD = range(6)
+N_ACT_COLS = 6
 
 #: the filter side of the env's slots: state and detector memory (learners first, references at n + i)
 PostFilters = namedtuple("PostFilters", "P Q q_hat beta bm step diverged pf_state")
 #: truth of the slots' episodes (rewards and info only): q_true, beta_true, bm_true, fault mask, magnetometer readings
 PostTruth = namedtuple("PostTruth", "q_true beta_true bm_true fault_mask mag")
-#: the settings in force per slot, the action mapping (6, 5) and the log10 of P0's and Q0's block means
-PostSettings = namedtuple("PostSettings", "gamma thr mu pf_thr pf_cap pf_ref act log_p0 log_q0")
+#: the settings in force per slot, the action mapping (N_ACTION_ROWS, N_ACT_COLS) and the log10 of P0's and Q0's block means
+PostSettings = namedtuple("PostSettings", "gamma thr mu pf_thr pf_cap pf_ref q_max act log_p0 log_q0")
 #: reward settings and the interval: samples per interval, dt [s], interval [s], reward kind (index in
 #: config.REWARD_KINDS), clip, harm and NEES / magnetometer-bias weights, divergence penalty, start-up
 #: hold [samples], error floor [deg], first scored sample, scored intervals (episode_gain)
@@ -139,39 +144,44 @@ def _to_action(v, lo, hi, log, c, off0=False):
 @njit(cache=True)
 def map_actions(a, learned, act, params, step, hold_steps, paper, out, limits):
     """Clip ``a (n, k)`` to [-1, 1] and map column ``j`` to parameter row ``learned[j]`` of
-    ``params (6, n)`` (the rows of ``config.ACTION_NAMES``), as ``ActionParam.to_value``:
-    ``act (6, 5)`` holds (lo, hi, log, center, off_at_zero) per row. Slots whose sample index
-    ``step[b] < hold_steps`` get ``paper (6,)`` instead (the start-up hold). The filter settings
-    are then written to ``out = (gamma, threshold, mu, pf_param)``: mu clipped to [1, mu_max],
+    ``params (N_ACTION_ROWS, n)`` (the rows of ``config.ACTION_NAMES``), as ``ActionParam.to_value``:
+    ``act (N_ACTION_ROWS, N_ACT_COLS)`` holds (lo, hi, log, center, off_at_zero, hold) per row. Slots
+    whose sample index ``step[b] < hold_steps`` get ``paper (N_ACTION_ROWS,)`` instead on the held rows
+    (the start-up hold). The filter settings are then written to ``out = (gamma, threshold, mu,
+    pf_param, q_max_ratio)``: mu clipped to [1, mu_max],
     ``pf_param (n, N_PF_PARAM)`` (response on where the threshold is finite; cap [rad/s];
     refractory [samples]); ``limits = (mu_max, dt [s], pf_monitor_thr)``: with the response off the
     detector keeps running at ``pf_monitor_thr``, so its detections stay observable. Returns the
     flat index of the first non-finite action entry, or -1 (nothing written before that check)."""
-    gamma_out, thr_out, mu_out, pf_param = out
+    gamma_out, thr_out, mu_out, pf_param, q_max_out = out
     mu_max, dt, pf_monitor_thr = limits
     for b in range(a.shape[0]):
         for j in range(a.shape[1]):
             if not np.isfinite(a[b, j]):
                 return b * a.shape[1] + j
     for b in range(a.shape[0]):
-        if step[b] < hold_steps:
+        held = step[b] < hold_steps
+        if held:
             for p in range(params.shape[0]):
-                params[p, b] = paper[p]
-        else:
-            for j in range(learned.shape[0]):
-                p = learned[j]
-                x = min(max(a[b, j], -1.0), 1.0)
-                lo, hi, log, c, off0 = act[p, 0], act[p, 1], act[p, 2] > 0.5, act[p, 3], act[p, 4] > 0.5
-                if off0:
-                    v = hi * (lo / hi) ** x if x > 0.0 else np.inf
-                elif log:
-                    v = c * (hi / c) ** x if x >= 0 else c * (lo / c) ** (-x)
-                else:
-                    v = c + x * (hi - c) if x >= 0 else c + x * (c - lo)
-                if p == A_MU:
-                    v = float(np.round(v))
-                params[p, b] = v
+                if act[p, AC_HOLD] > 0.5:
+                    params[p, b] = paper[p]
+        for j in range(learned.shape[0]):
+            p = learned[j]
+            if held and act[p, AC_HOLD] > 0.5:
+                continue
+            x = min(max(a[b, j], -1.0), 1.0)
+            lo, hi, log, c, off0 = act[p, AC_LO], act[p, AC_HI], act[p, AC_LOG] > 0.5, act[p, AC_CENTER], act[p, AC_OFF0] > 0.5
+            if off0:
+                v = hi * (lo / hi) ** x if x > 0.0 else np.inf
+            elif log:
+                v = c * (hi / c) ** x if x >= 0 else c * (lo / c) ** (-x)
+            else:
+                v = c + x * (hi - c) if x >= 0 else c + x * (c - lo)
+            if p == A_MU:
+                v = float(np.round(v))
+            params[p, b] = v
         gamma_out[b] = params[A_GAMMA, b]
+        q_max_out[b] = params[A_Q_MAX, b]
         thr_out[b] = params[A_THRESHOLD, b]
         mu_out[b] = int(min(max(params[A_MU, b], 1.0), mu_max))
         on = np.isfinite(params[A_PF_THRESHOLD, b])
@@ -192,7 +202,7 @@ def _mean_log_err(st, b):
 @njit(cache=True, inline="always")
 def _action_entry(v, act, p):
     """Setting ``v`` of parameter row ``p`` on the action scale."""
-    return _to_action(v, act[p, 0], act[p, 1], act[p, 2] > 0.5, act[p, 3], act[p, 4] > 0.5)
+    return _to_action(v, act[p, AC_LO], act[p, AC_HI], act[p, AC_LOG] > 0.5, act[p, AC_CENTER], act[p, AC_OFF0] > 0.5)
 
 
 @njit(cache=True)
@@ -248,6 +258,7 @@ def _observe_filter(o, b, fl, se, dt):
     o[O_PF_THR] = _action_entry(se.pf_thr[b], act, A_PF_THRESHOLD)
     o[O_PF_THR + 1] = _action_entry(se.pf_cap[b], act, A_PF_CAP)
     o[O_PF_THR + 2] = _action_entry(se.pf_ref[b], act, A_PF_REFRACTORY)
+    o[O_Q_MAX] = _action_entry(se.q_max[b], act, A_Q_MAX)
 
 
 @njit(cache=True)

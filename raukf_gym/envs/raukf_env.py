@@ -30,9 +30,9 @@ class RAUKFEnv(gym.Env):
     samples. The truth (orbit, IGRF-14 field, rigid-body attitude, gyro, magnetometer, faults)
     is generated for the whole episode at reset and never depends on the agent.
 
-    ``raukf_gym/RAUKF-v1`` draws a scenario per episode (orbit, initial errors, biases, noise
+    ``raukf_gym/RAUKF-v2`` draws a scenario per episode (orbit, initial errors, biases, noise
     levels, one fault from the fault library with random type, axis, time and size; see
-    :class:`raukf_gym.envs.config.ScenarioDistribution`). ``raukf_gym/RAUKFPaper-v1`` is the
+    :class:`raukf_gym.envs.config.ScenarioDistribution`). ``raukf_gym/RAUKFPaper-v2`` is the
     paper scenario (40000 s); ``fault=True`` (make kwarg) or ``reset(options={"fault": True})``
     adds the paper's fault. With the paper policy it reproduces ``raukf-gym benchmark`` exactly
     for the same seed.
@@ -49,9 +49,10 @@ class RAUKFEnv(gym.Env):
     | 2 | pf_threshold (process-fault detection) | off | off | 10 | a <= 0: the response off; a > 0: 1000 (a -> 0+) .. 10 (a = 1), log |
     | 3 | pf_cap_deg_h (largest gyro-bias bump) [deg/h] | 5 | 60 | 300 | log scale on each side of 0 |
     | 4 | pf_refractory_s (time between detections) [s] | 100 | 1000 | 10000 | log scale on each side of 0 |
+    | 5 | q_max_ratio (ceiling of the adapted Q's diagonal, multiple of Q0's) | none | none | 0.25 | a <= 0: no ceiling; a > 0: 1e4 (a -> 0+) .. 0.25 (a = 1), log |
 
     Action 0 is exactly the paper filter (the filter config's gamma, threshold and mu, the
-    process-fault response off), so a policy that outputs zeros is the paper policy and a fresh
+    process-fault response off, no Q ceiling), so a policy that outputs zeros is the paper policy and a fresh
     Gaussian policy starts around it. The response (:mod:`raukf_gym.filter.process_fault`) bumps
     the gyro-bias and attitude covariance when its detector declares a gyro-bias change; with it
     off the detector still runs (at the filter config's threshold) and its statistics are observed.
@@ -59,16 +60,22 @@ class RAUKFEnv(gym.Env):
     is not learned stays at the filter config value and is left out of the action. Values outside
     [-1, 1] are clipped; NaN or inf raise ``ValueError`` naming the entry.
 
+    The Q ceiling (beyond the paper) answers an R that is too small: the filter's R is built for
+    300 nT while the episode's noise may be 3x that, and the Q adaptation then reads the excess
+    innovations as process noise and grows Q until the filter is lost.
+
     Start-up hold: decisions that begin before ``startup_hold_s`` (4000 s) run the paper
-    settings whatever the action (the observation's "in force" entries show them). While the
-    filter acquires a large initial error, a low threshold or a large gamma can make it converge
-    to a wrong attitude; the learned tuner engages once the acquisition is over. 0 disables it.
+    settings of the held parameters (``action.*.hold``: all but the Q ceiling) whatever the action
+    (the observation's "in force" entries show them). While the filter acquires a large initial
+    error, a low threshold or a large gamma can make it converge to a wrong attitude; the learned
+    tuner engages once the acquisition is over. 0 disables it. The Q ceiling is in force from the
+    first decision: with R too small the paper's Q adaptation is lost within that first hour.
 
     ## Observation Space
 
-    ``Box(low, high, (37,), float32)``, only what a flight computer has (no truth); every entry
+    ``Box(low, high, (38,), float32)``, only what a flight computer has (no truth); every entry
     is clipped to its bounds. Entries 20-25 carry memory across intervals (the MLP policies of
-    stable-baselines3 have none), entries 26-36 the fault isolation. A gyro-bias step barely raises the NIS (the attitude error grows
+    stable-baselines3 have none), entries 26-36 the fault isolation, 37 the Q ceiling in force. A gyro-bias step barely raises the NIS (the attitude error grows
     about the field direction, which one vector cannot see) but moves the gyro-bias estimate:
     entries 23-25 show that movement, in units of the estimate's own 1-sigma:
 
@@ -76,11 +83,17 @@ class RAUKFEnv(gym.Env):
 
     ## Rewards
 
-    Per decision interval with learner errors ``e_k`` [deg] and the paper-policy RAUKF errors
-    ``e_k^ref`` on the same trajectory (run in the same compiled batch), floored at
-    ``error_floor_deg`` (1e-3):
+    Per decision interval with learner errors ``e_k`` [deg] and the reference RAUKF errors
+    ``e_k^ref`` on the same trajectory (run in the same compiled batch; ``reward.reference``:
+    the paper settings, or the settings action 0 maps to), floored at ``error_floor_deg`` (1e-3):
 
-    - ``relative_log`` (default): ``d = mean_k log10 e_k^ref - mean_k log10 e_k``,
+    - ``episode_gain`` (default): the episode's return is ``N (1 - MSE / MSE_ref)`` over the
+      intervals from ``score_from_fraction`` x T on (the evaluation's RMSE window), ``N`` their
+      number, ``MSE`` the mean of the scored intervals' mean squared errors; each reward is the
+      increment of that running figure (clipped to ``clip``), and a diverged filter gets
+      ``-clip`` times the scored intervals left. Monotone in the episode's RMSE; a loss to the
+      reference is a negative return.
+    - ``relative_log``: ``d = mean_k log10 e_k^ref - mean_k log10 e_k``,
       ``r = clip(d if d >= 0 else harm_weight * d, -5, 5)`` with ``harm_weight`` = 4.
       Positive when the agent beats the paper settings; the scenario's own difficulty (and the
       30 deg start-up transient) cancels out. Losing to the paper settings costs 4x what beating
@@ -109,8 +122,8 @@ class RAUKFEnv(gym.Env):
     - Termination: the learner filter diverged (a failed Cholesky after jitter, or a non-finite
       state).
     - Truncation: the episode's simulated time is used up (``max_episode_steps`` =
-      ``episode_duration_s / decision_interval_s``: 200 steps of 100 s for RAUKF-v1 (20000 s), 400 for
-      RAUKFPaper-v1 (40000 s)).
+      ``episode_duration_s / decision_interval_s``: 200 steps of 100 s for RAUKF-v2 (20000 s), 400 for
+      RAUKFPaper-v2 (40000 s)).
 
     ## Info
 
@@ -121,13 +134,15 @@ class RAUKFEnv(gym.Env):
 
     ## Arguments
 
-    ``gymnasium.make("raukf_gym/RAUKF-v1", config=None, render_mode=None, **overrides)``:
+    ``gymnasium.make("raukf_gym/RAUKF-v2", config=None, render_mode=None, **overrides)``:
     ``config`` is an :class:`EnvConfig`, a mapping or a YAML path; ``overrides`` replace
-    top-level fields (``decision_interval_s=20``, ``record=True``, ...). ``RAUKFPaper-v1`` also
+    top-level fields (``decision_interval_s=20``, ``record=True``, ...). ``RAUKFPaper-v2`` also
     takes ``fault``. ``render_mode="rgb_array"`` renders the error history.
 
     ## Version History
 
+    - v2: the Q ceiling joins the action (entry 5, not held during the start-up) and the
+      observation (entry 37); ``action.*.hold`` says which parameters the start-up hold fixes.
     - v1: the process-fault response joins the action (entries 2-4) and its statistics the
       observation (entries 26-36); the filter's R is the nominal one while the true noise is
       drawn 0.5-3x (no truth reaches the filter); gyro-bias ramps and steps to 60 deg/h,

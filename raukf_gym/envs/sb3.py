@@ -28,7 +28,7 @@ class SB3VecEnvAdapter(VecEnv):
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
 
     @classmethod
-    def make(cls, num_envs: int, env_id: str = "raukf_gym/RAUKF-v1", **kwargs: Any) -> SB3VecEnvAdapter:
+    def make(cls, num_envs: int, env_id: str = "raukf_gym/RAUKF-v2", **kwargs: Any) -> SB3VecEnvAdapter:
         import gymnasium
 
         venv = gymnasium.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)

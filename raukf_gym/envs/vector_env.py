@@ -1,6 +1,6 @@
 """Natively batched vector env: all sub-envs step in one compiled filter call.
 
-``gymnasium.make_vec("raukf_gym/RAUKF-v1", num_envs=N, vectorization_mode="vector_entry_point")``
+``gymnasium.make_vec("raukf_gym/RAUKF-v2", num_envs=N, vectorization_mode="vector_entry_point")``
 returns a :class:`RAUKFVectorEnv`. Sub-env ``i`` owns its own ``np_random`` (seeded with
 ``seed + i``, like ``SyncVectorEnv``), so it produces the same episodes as a single
 ``RAUKFEnv`` reset with ``seed + i``. Autoreset mode: ``SAME_STEP`` -- a finished sub-env is reset
@@ -121,7 +121,7 @@ class RAUKFVectorEnv(VectorEnv):
 
 
 class RAUKFPaperVectorEnv(RAUKFVectorEnv):
-    """Vector version of ``RAUKFPaper-v1``; ``fault`` as in :class:`RAUKFPaperEnv`."""
+    """Vector version of ``RAUKFPaper-v2``; ``fault`` as in :class:`RAUKFPaperEnv`."""
 
     def __init__(
         self,

@@ -143,6 +143,8 @@ class BatchFilter:
         self.q_adapt = np.zeros(B, dtype=np.bool_)
         self.r_adapt = np.zeros(B, dtype=np.bool_)
         self.gamma = np.full(B, cfg.gamma)
+        self.q_max_ratio = np.full(B, cfg.q_ceiling_ratio)
+        self.q_nominal = np.diag(cfg.initial_q.matrix()).copy()
         self.chi2_threshold = np.full(B, cfg.chi2_threshold)
         self.mu = np.full(B, cfg.mu, dtype=np.int64)
         self.q_floor = cfg.q_floor.array()
@@ -193,6 +195,7 @@ class BatchFilter:
         self.diverged[ids] = False
         self.counters[ids] = 0
         self.gamma[ids] = cfg.gamma
+        self.q_max_ratio[ids] = cfg.q_ceiling_ratio
         self.chi2_threshold[ids] = cfg.chi2_threshold
         self.mu[ids] = cfg.mu
         fresh = np.zeros((m, PF.N_PF_STATE))
@@ -220,6 +223,7 @@ class BatchFilter:
         idx: Sequence[int] | np.ndarray | slice = slice(None),
         *,
         gamma: np.ndarray | float | None = None,
+        q_max_ratio: np.ndarray | float | None = None,
         chi2_threshold: np.ndarray | float | None = None,
         mu: np.ndarray | int | None = None,
         pf_on: np.ndarray | bool | None = None,
@@ -229,13 +233,19 @@ class BatchFilter:
     ) -> None:
         """Change the adaptation settings of filters ``idx`` (takes effect on the next step).
 
-        ``pf_*``: the process-fault response (on/off), its detection threshold, its bump cap
+        ``q_max_ratio``: ceiling of the adapted Q's diagonal as a multiple of Q0's (inf: none, the
+        paper). ``pf_*``: the process-fault response (on/off), its detection threshold, its bump cap
         [deg/h] and its refractory time [s]."""
         if gamma is not None:
             g = np.broadcast_to(np.asarray(gamma, dtype=float), self.gamma[idx].shape)
             if not np.all((g > 0) & (g <= 1)):
                 raise ValueError(f"gamma must lie in (0, 1], got {g}")
             self.gamma[idx] = g
+        if q_max_ratio is not None:
+            r = np.broadcast_to(np.asarray(q_max_ratio, dtype=float), self.q_max_ratio[idx].shape)
+            if not np.all(r > 0):  # inf allowed: no ceiling
+                raise ValueError(f"q_max_ratio must be > 0 (inf: no ceiling), got {r}")
+            self.q_max_ratio[idx] = r
         if chi2_threshold is not None:
             c = np.broadcast_to(np.asarray(chi2_threshold, dtype=float), self.chi2_threshold[idx].shape)
             if not np.all(c > 0):
@@ -297,8 +307,8 @@ class BatchFilter:
                 self.step[c], self.diverged[c], self.counters[c], self.pf_state[c],
             )
             settings = K.FilterSettings(
-                self.traj_idx[c], self.q_adapt[c], self.r_adapt[c], self.gamma[c], self.chi2_threshold[c], self.mu[c], self.R[c], self.pf_param[c]
+                self.traj_idx[c], self.q_adapt[c], self.r_adapt[c], self.gamma[c], self.q_max_ratio[c], self.chi2_threshold[c], self.mu[c], self.R[c], self.pf_param[c]
             )
             bundles = self._bundles[(lo, hi)] = (state, settings)
-        consts = K.FilterConstants(float(self.cfg.sigma_point_lambda), self.dt_s, self.q_floor, float(self.err_floor_deg), self.pf_const)
+        consts = K.FilterConstants(float(self.cfg.sigma_point_lambda), self.dt_s, self.q_nominal, self.q_floor, float(self.err_floor_deg), self.pf_const)
         return K.run_batch(bundles[0], bundles[1], consts, data, n_steps, stats[lo:hi], rec[lo:hi])

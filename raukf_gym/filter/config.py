@@ -155,11 +155,20 @@ class FilterConfig:
     q_floor: QFloorConfig = param(default_factory=QFloorConfig)
     # Not readable in the paper; spec section 5 defaults (gamma = 0.1 was tried first: too noisy).
     gamma: float = param(0.01, lo=0.0, lo_open=True, hi=1.0, doc="Q-adaptation low-pass factor (eq. 1)")
+    q_max_ratio: float | None = param(
+        None, lo=0.0, lo_open=True, hi=1e12,
+        doc="beyond the paper: ceiling of each adapted Q diagonal entry as a multiple of Q0's (null, the paper: none)",
+    )
     alpha: float = param(0.01, lo=0.0, lo_open=True, hi=1.0, hi_open=True, doc="fault-test significance (eq. 10)")
     mu: int = param(15, lo=1, hi=10000, doc="R-adaptation moving-window length (eq. 5)")
     mu_max: int = param(64, lo=1, hi=10000, doc="innovation buffer size: the largest mu allowed at run time")
     oracle_q_mb_nT2: float = param(1e-6, lo=0.0, lo_open=True, hi=1e6, doc="[nT^2] the oracle's tiny Q_mb")
     process_fault: ProcessFaultConfig = param(default_factory=ProcessFaultConfig)
+
+    @property
+    def q_ceiling_ratio(self) -> float:
+        """``q_max_ratio`` as the kernel takes it: inf where there is no ceiling."""
+        return float("inf") if self.q_max_ratio is None else float(self.q_max_ratio)
 
     def check(self, where: str) -> None:
         if self.mu > self.mu_max:

@@ -87,7 +87,8 @@ CNT_SKIPPED = 5  # dropped (NaN) measurements
 CNT_Q_STEPS = 6  # Q-adaptation steps
 CNT_R_SCALED = 7  # steps with R scaled (R-adaptation active and fault detected)
 # CNT_PF_FIRED = 8, CNT_PF_BUMPS = 9, CNT_PF_LOCKED = 10: process_fault's counters
-N_COUNTERS = 11
+CNT_Q_CEILING = 11  # diagonal entries of Q held at their ceiling q_max_ratio x Q0 (entries, not steps)
+N_COUNTERS = 12
 assert (CNT_PF_FIRED, CNT_PF_BUMPS, CNT_PF_LOCKED) == (8, 9, 10)
 
 # stats[b, :] (per call; what the environment observes and rewards)
@@ -238,17 +239,22 @@ def _rotation_quat(w, dt, out):
 
 
 @njit(cache=True)
-def _adapt_q(Q, Pm, Pp, dx, gamma, q_floor, counters, b):
+def _adapt_q(Q, Pm, Pp, dx, gamma, q_max_ratio, q_nominal, q_floor, counters, b):
     """Q-adaptation, paper eqs. 1-4, with the projection of spec section 2.
 
     Q* = dx dx^T + P(k+1|k+1) - P(k+1|k) + Q(k)   (Maybeck; the OCR prints the last three signs
     flipped, which gives E[Q*] != Q), Q(k+1) = gamma Q* + (1 - gamma) Q(k)
     = Q(k) + gamma (dx dx^T + P+ - P-). Only the entries of the eq. 4 structure are kept:
     diagonal attitude, gyro-bias and magnetometer-bias blocks and the diagonal attitude/gyro-bias
-    cross block. Diagonals are floored; |Q_qgb,i| <= sqrt(Q_q,i Q_gb,i) keeps Q PSD.
+    cross block. Diagonals are capped at ``q_max_ratio`` times the nominal Q0's (beyond the paper;
+    inf, the paper, caps nothing) and floored; |Q_qgb,i| <= sqrt(Q_q,i Q_gb,i) keeps Q PSD.
     """
     for i in range(N_STATE):
         v = Q[i, i] + gamma * (dx[i] * dx[i] + Pp[i, i] - Pm[i, i])
+        ceiling = q_max_ratio * q_nominal[i]
+        if v > ceiling:  # an R that is too small reads as process noise: Q would run away
+            v = ceiling
+            counters[b, CNT_Q_CEILING] += 1
         fl = q_floor[i // 3]
         if not (v >= fl):  # also catches NaN
             v = fl
@@ -279,10 +285,10 @@ def _adapt_q(Q, Pm, Pp, dx, gamma, q_floor, counters, b):
 #: the filters' state, modified in place (B filters; see run_batch)
 FilterState = namedtuple("FilterState", "q_hat beta bm P Q innov_buf innov_count step diverged counters pf_state")
 #: per-filter settings, may change between calls
-FilterSettings = namedtuple("FilterSettings", "traj_idx q_adapt r_adapt gamma chi2_threshold mu R pf_param")
-#: fixed for a call: sigma-point spread lambda, sample time [s], Q floors, log-error floor [deg],
-#: the process-fault constants
-FilterConstants = namedtuple("FilterConstants", "lam dt q_floor err_floor_deg pf_const")
+FilterSettings = namedtuple("FilterSettings", "traj_idx q_adapt r_adapt gamma q_max_ratio chi2_threshold mu R pf_param")
+#: fixed for a call: sigma-point spread lambda, sample time [s], the nominal Q0's diagonal, Q
+#: floors, log-error floor [deg], the process-fault constants
+FilterConstants = namedtuple("FilterConstants", "lam dt q_nominal q_floor err_floor_deg pf_const")
 #: the trajectories the filters read, and their truth (first dimension 0: no truth)
 Trajectories = namedtuple("Trajectories", "gyro mag b_ref q_true beta_true bm_true")
 
@@ -789,7 +795,7 @@ def _run_filter(b, st, se, cn, tr, n_steps, stats_b, rec_b, scr):
             counters[b, CNT_UPDATES] += 1
             counters[b, CNT_FAULT] += 1 if fault else 0
             if se.q_adapt[b]:
-                _adapt_q(Q_b, Pm, Pp, dx, se.gamma[b], cn.q_floor, counters, b)
+                _adapt_q(Q_b, Pm, Pp, dx, se.gamma[b], se.q_max_ratio[b], cn.q_nominal, cn.q_floor, counters, b)
         else:
             counters[b, CNT_SKIPPED] += 1
         pf_step(pf_state_b, pf_param_b, cn.pf_const, k1, have_meas, r_mag, terms, dx, P_b, counters_b, pfo)
@@ -817,10 +823,12 @@ def run_batch(st, se, cn, tr, n_steps, stats, rec):
     innovations, innov_count (B,) innovations seen, step (B,) next sample index, diverged (B,)
     bool, counters (B, N_COUNTERS) int64, pf_state (B, N_PF_STATE) the fault-isolation memory.
     ``se`` (:data:`FilterSettings`, may change between calls): traj_idx (B,) row of the trajectory
-    arrays, q_adapt (B,) bool, r_adapt (B,) bool, gamma (B,) in (0, 1], chi2_threshold (B,), mu (B,)
+    arrays, q_adapt (B,) bool, r_adapt (B,) bool, gamma (B,) in (0, 1], q_max_ratio (B,) > 0 (inf:
+    no ceiling), chi2_threshold (B,), mu (B,)
     window length <= mu_max, R (B, 3, 3) [nT^2] nominal measurement noise, pf_param (B, N_PF_PARAM)
     (response on/off, threshold, bump cap, refractory time).
-    ``cn`` (:data:`FilterConstants`): lam (sigma-point spread lambda), dt [s], q_floor (3,) floors of
+    ``cn`` (:data:`FilterConstants`): lam (sigma-point spread lambda), dt [s], q_nominal (9,) the
+    diagonal of the nominal Q0 (the ceilings' unit), q_floor (3,) floors of
     the diagonal Q blocks [rad^2, (rad/s)^2, nT^2], err_floor_deg (errors below it count as it in the
     log-error statistic), pf_const (N_PF_CONST,) (:mod:`raukf_gym.filter.process_fault`).
     ``tr`` (:data:`Trajectories`, T trajectories of N intervals): gyro (T, N, 3) [rad/s] over

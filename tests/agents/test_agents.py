@@ -208,10 +208,13 @@ def test_selection_score_takes_the_worst_validation_scenario():
     assert train_mod.selection_score(near, ref, tolerance=0.01) == (pytest.approx(1.02), pytest.approx(3.52 / 4.0), "b")
 
 
-@pytest.mark.parametrize("hold_s, pf", [(0.0, False), (250.0, False), (2000.0, False), (250.0, True)])
-def test_tune_scores_a_constant_as_the_env_runs_it(hold_s, pf):
-    """The tuner's fast path gives the RMSE of ConstantPolicy run through the env, start-up hold
-    and the process-fault response (detector started at 0 s, so it acts in the short run) included."""
+@pytest.mark.parametrize(
+    "hold_s, pf, q_max", [(0.0, False, None), (250.0, False, None), (2000.0, False, None), (250.0, True, None), (250.0, False, 1.0), (2000.0, False, 0.5)]
+)
+def test_tune_scores_a_constant_as_the_env_runs_it(hold_s, pf, q_max):
+    """The tuner's fast path gives the RMSE of ConstantPolicy run through the env, start-up hold,
+    the process-fault response (detector started at 0 s, so it acts in the short run) and the Q
+    ceiling (not held: in force from the start, also inside a hold that covers the whole run) included."""
     from raukf_gym.envs.config import EnvConfig
     from raukf_gym.evaluation import run_episodes
     from raukf_gym.filter import kernel as K
@@ -222,11 +225,13 @@ def test_tune_scores_a_constant_as_the_env_runs_it(hold_s, pf):
     cfg = EnvConfig(episode_duration_s=2000.0, decision_interval_s=100.0, startup_hold_s=hold_s, record=True, filter=filt)
     seeds = [31, 32, 33]
     values = {"gamma": 0.05, "chi2_threshold": 3.0} | ({"pf_threshold": 12.0, "pf_cap_deg_h": 30.0, "pf_refractory_s": 300.0} if pf else {})
+    values |= {"q_max_ratio": q_max} if q_max else {}
     fast = tune_mod.EpisodeSet(cfg, seeds).rmse(values)
     core, recs = run_episodes(cfg, ConstantPolicy(env_cfg=cfg, **values), seeds)
     env_rmse = [np.sqrt(np.mean(r[len(r) // 4 :, K.REC_ERR] ** 2)) for r in recs]
     np.testing.assert_allclose(fast, env_rmse, rtol=1e-6)
     assert (core.bf.counters[:3, K.CNT_PF_BUMPS].sum() > 0) == pf
+    assert (core.bf.counters[:3, K.CNT_Q_CEILING].sum() > 0) == bool(q_max)
 
 
 def test_sac_trains_saves_and_loads(tmp_path, tiny_env_config):

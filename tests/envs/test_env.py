@@ -23,7 +23,7 @@ from raukf_gym.validation import ConfigError
 SHORT = dict(episode_duration_s=600.0, decision_interval_s=50.0, startup_hold_s=0.0)  # 12 env steps per episode, actions from the first
 
 
-@pytest.mark.parametrize("env_id", ["raukf_gym/RAUKF-v1", "raukf_gym/RAUKFPaper-v1"])
+@pytest.mark.parametrize("env_id", ["raukf_gym/RAUKF-v2", "raukf_gym/RAUKFPaper-v2"])
 def test_gymnasium_and_sb3_checkers_pass_without_warnings(env_id):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -40,7 +40,7 @@ def test_gymnasium_and_sb3_checkers_pass_without_warnings(env_id):
 def test_make_without_prior_import():
     code = (
         "import gymnasium as gym\n"
-        "env = gym.make('raukf_gym:RAUKF-v1')\n"
+        "env = gym.make('raukf_gym:RAUKF-v2')\n"
         "obs, info = env.reset(seed=0)\n"
         "print(env.unwrapped.core.max_steps, obs.shape)\n"
     )
@@ -69,9 +69,9 @@ def _episode_length(env, action) -> tuple[int, float]:
 def test_the_env_config_decides_the_episode_length(kwargs, steps, t_end):
     """gym.make and make_vec run the whole episode of the env's own config (issue: both stopped at
     the registered default's 200 steps / 20000 s)."""
-    env = gym.make("raukf_gym/RAUKF-v1", **kwargs)
+    env = gym.make("raukf_gym/RAUKF-v2", **kwargs)
     assert _episode_length(env, np.zeros(N_ACT, np.float32)) == (steps, t_end)
-    venv = gym.make_vec("raukf_gym/RAUKF-v1", num_envs=2, vectorization_mode="vector_entry_point", **kwargs)
+    venv = gym.make_vec("raukf_gym/RAUKF-v2", num_envs=2, vectorization_mode="vector_entry_point", **kwargs)
     venv.reset(seed=0)
     for k in range(1, steps + 1):
         _, _, term, trunc, info = venv.step(np.zeros((2, N_ACT), np.float32))
@@ -80,17 +80,17 @@ def test_the_env_config_decides_the_episode_length(kwargs, steps, t_end):
 
 
 def test_paper_env_runs_its_40000_s():
-    env = gym.make("raukf_gym/RAUKFPaper-v1", decision_interval_s=4000.0)
+    env = gym.make("raukf_gym/RAUKFPaper-v2", decision_interval_s=4000.0)
     assert _episode_length(env, np.zeros(N_ACT, np.float32)) == (10, 40000.0)
 
 
 def test_a_decision_interval_that_does_not_divide_the_episode_is_rejected():
     with pytest.raises(ConfigError, match=r"env.decision_interval_s = 7 must divide episode_duration_s = 20000"):
-        gym.make("raukf_gym/RAUKF-v1", decision_interval_s=7.0)
+        gym.make("raukf_gym/RAUKF-v2", decision_interval_s=7.0)
 
 
 def test_a_time_limit_from_make_still_applies():
-    env = gym.make("raukf_gym/RAUKF-v1", decision_interval_s=2000.0, max_episode_steps=3)
+    env = gym.make("raukf_gym/RAUKF-v2", decision_interval_s=2000.0, max_episode_steps=3)
     assert _episode_length(env, np.zeros(N_ACT, np.float32))[0] == 3
 
 
@@ -117,8 +117,8 @@ def _rollout(env, seed, n_steps, action_fn):
 
 
 def test_same_seed_same_episode_and_different_seed_differs():
-    env = gym.make("raukf_gym/RAUKF-v1", **SHORT)
-    act = lambda k: np.array([np.sin(k), np.cos(k), np.sin(2 * k), 0.3, -0.2], np.float32)  # noqa: E731
+    env = gym.make("raukf_gym/RAUKF-v2", **SHORT)
+    act = lambda k: np.array([np.sin(k), np.cos(k), np.sin(2 * k), 0.3, -0.2, 0.5 * np.cos(3 * k)], np.float32)  # noqa: E731
     a = _rollout(env, 7, 15, act)
     b = _rollout(env, 7, 15, act)
     c = _rollout(env, 8, 15, act)
@@ -133,7 +133,7 @@ def test_paper_policy_on_paper_env_reproduces_the_benchmark_exactly(fault):
     cfg = load_config(None, ["benchmark.seeds=1", "benchmark.base_seed=3", "benchmark.variants=[raukf]"])
     res = run_benchmark(cfg, progress=False)
     scen = res.scenarios["fault" if fault else "nominal"]
-    env = gym.make("raukf_gym/RAUKFPaper-v1", fault=fault, record=True)
+    env = gym.make("raukf_gym/RAUKFPaper-v2", fault=fault, record=True)
     env.reset(seed=3)
     done, rewards = False, []
     while not done:
@@ -153,10 +153,10 @@ def test_paper_policy_on_paper_env_reproduces_the_benchmark_exactly(fault):
 
 def test_vector_env_equals_single_envs_through_autoreset():
     n, seed, steps = 3, 40, 30  # 12-step episodes: two autoresets per sub-env
-    venv = gym.make_vec("raukf_gym/RAUKF-v1", num_envs=n, vectorization_mode="vector_entry_point", **SHORT)
+    venv = gym.make_vec("raukf_gym/RAUKF-v2", num_envs=n, vectorization_mode="vector_entry_point", **SHORT)
     assert isinstance(venv.unwrapped, RAUKFVectorEnv)
     assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
-    singles = [gym.make("raukf_gym/RAUKF-v1", **SHORT) for _ in range(n)]
+    singles = [gym.make("raukf_gym/RAUKF-v2", **SHORT) for _ in range(n)]
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1.3, 1.3, (steps, n, N_ACT)).astype(np.float32)
     vobs, _ = venv.reset(seed=seed)
@@ -178,18 +178,18 @@ def test_vector_env_equals_single_envs_through_autoreset():
 
 
 def test_actions_are_clipped_and_nan_raises():
-    env = gym.make("raukf_gym/RAUKF-v1", **SHORT)
+    env = gym.make("raukf_gym/RAUKF-v2", **SHORT)
     env.reset(seed=0)
-    _, _, _, _, info = env.step(np.array([5.0, -7.0, 0.0, 0.0, 0.0], np.float32))
+    _, _, _, _, info = env.step(np.array([5.0, -7.0, 0.0, 0.0, 0.0, 0.0], np.float32))
     assert info["gamma"] == pytest.approx(1.0) and info["chi2_threshold"] == pytest.approx(1.0) and not info["pf_on"]
     _, _, _, _, info = env.step(np.zeros(N_ACT, np.float32))
     assert info["gamma"] == 0.01 and info["chi2_threshold"] == load_config().filter.chi2_threshold and not info["pf_on"]
-    _, _, _, _, info = env.step(np.array([0.0, 0.0, 3.0, 0.0, 0.0], np.float32))
+    _, _, _, _, info = env.step(np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.0], np.float32))
     assert info["pf_on"]  # pf_threshold action > 0: the process-fault response on (clipped to 1)
     with pytest.raises(ValueError, match=r"action\[1\] \(chi2_threshold\) = nan"):
-        env.step(np.array([0.0, np.nan, 0.0, 0.0, 0.0], np.float32))
+        env.step(np.array([0.0, np.nan, 0.0, 0.0, 0.0, 0.0], np.float32))
     with pytest.raises(ValueError, match=r"action\[0\] \(gamma\) = inf"):
-        env.step(np.array([np.inf, 0.0, 0.0, 0.0, 0.0], np.float32))
+        env.step(np.array([np.inf, 0.0, 0.0, 0.0, 0.0, 0.0], np.float32))
     with pytest.raises(ValueError, match="shape"):
         env.step(np.zeros(N_ACT + 1, np.float32))
     venv = RAUKFVectorEnv(num_envs=2, **SHORT)
@@ -215,7 +215,7 @@ def test_actions_are_clipped_and_nan_raises():
 )
 def test_bad_env_configs_name_the_key(kwargs, words):
     with pytest.raises(ConfigError) as exc:
-        gym.make("raukf_gym/RAUKF-v1", **kwargs)
+        gym.make("raukf_gym/RAUKF-v2", **kwargs)
     for w in words:
         assert w in str(exc.value), (w, str(exc.value))
 
@@ -264,13 +264,22 @@ def test_startup_hold_runs_the_paper_settings_until_it_ends():
     env = RAUKFEnv(**{**SHORT, "startup_hold_s": 150.0})  # 50-s decisions: the first three are held
     env.reset(seed=5)
     for k in range(5):
-        _, r, _, _, info = env.step(np.array([1.0, -1.0, 1.0, 0.0, 0.0], np.float32))
+        _, r, _, _, info = env.step(np.array([1.0, -1.0, 1.0, 0.0, 0.0, 0.0], np.float32))
         held = k < 3
         assert (info["gamma"] == 0.01) == held and (info["chi2_threshold"] == pytest.approx(11.3449, abs=1e-4)) == held
         assert info["pf_on"] != held  # the process-fault response stays off while held
         if held:
             assert r == 0.0  # the learner is the paper filter on the same trajectory
     assert info["gamma"] == pytest.approx(1.0) and info["chi2_threshold"] == pytest.approx(1.0)
+    # the Q ceiling is not held: in force from the first decision, alongside the held paper settings
+    from raukf_gym.envs.layout import OBS_TABLE
+
+    names = [e.name for e in OBS_TABLE]
+    env.reset(seed=5)
+    obs, r, _, _, info = env.step(np.array([1.0, -1.0, 1.0, 0.0, 0.0, 1.0], np.float32))
+    assert info["gamma"] == 0.01 and env.core.bf.q_max_ratio[0] == pytest.approx(0.25) and np.isinf(env.core.bf.q_max_ratio[1])
+    assert obs[names.index("q_max_ratio")] == pytest.approx(1.0)
+    assert np.all(info["q_diag"] <= 0.25 * np.diag(env.cfg.filter.initial_q.matrix()) * (1 + 1e-15))
 
 
 def test_log_error_reward_runs_without_reference():
@@ -282,7 +291,7 @@ def test_log_error_reward_runs_without_reference():
 
 
 def test_render_rgb_array():
-    env = gym.make("raukf_gym/RAUKF-v1", render_mode="rgb_array", **SHORT)
+    env = gym.make("raukf_gym/RAUKF-v2", render_mode="rgb_array", **SHORT)
     env.reset(seed=0)
     for _ in range(3):
         env.step(np.zeros(N_ACT, np.float32))
@@ -312,7 +321,7 @@ def test_observation_has_no_truth_and_stays_in_bounds():
 
 
 def test_options_variant_and_fault():
-    env = gym.make("raukf_gym/RAUKFPaper-v1", episode_duration_s=40000.0)
+    env = gym.make("raukf_gym/RAUKFPaper-v2", episode_duration_s=40000.0)
     _, info = env.reset(seed=0, options={"fault": True})
     assert info["scenario"].faults and info["scenario"].faults[0].size == 20000.0
     _, info = env.reset(seed=0)
@@ -360,8 +369,8 @@ def test_env_config_defaults_are_consistent():
     cfg = EnvConfig()
     assert cfg.max_episode_steps == 200 and cfg.interval_steps == 100
     # no registered limit: each env's config sets its own length (200 and 400 steps by default)
-    assert gym.spec("raukf_gym/RAUKF-v1").max_episode_steps is None
-    assert gym.make("raukf_gym/RAUKFPaper-v1").unwrapped.core.max_steps == 400
+    assert gym.spec("raukf_gym/RAUKF-v2").max_episode_steps is None
+    assert gym.make("raukf_gym/RAUKFPaper-v2").unwrapped.core.max_steps == 400
 
 
 def test_train_yaml_is_the_registered_default():
@@ -395,7 +404,7 @@ def test_relative_mse_reward_is_zero_for_the_paper_action_and_bounded():
 
 
 def test_the_filter_is_not_told_the_true_noise():
-    """RAUKF-v1: the true magnetometer noise is drawn from 150-900 nT (0.5-3x), the filter's R stays
+    """RAUKF-v2: the true magnetometer noise is drawn from 150-900 nT (0.5-3x), the filter's R stays
     built for the nominal 300 nT; filter_knows_mag_sigma (a truth input) is off by default."""
     venv = RAUKFVectorEnv(num_envs=16, episode_duration_s=200.0)
     venv.reset(seed=0)
@@ -452,7 +461,7 @@ def test_episode_gain_return_is_n_times_one_minus_the_mse_ratio_over_the_window(
     env = RAUKFEnv(episode_duration_s=2000.0, decision_interval_s=100.0, startup_hold_s=0.0)
     assert env.cfg.reward.kind == "episode_gain" and env.cfg.reward.reference == "paper"
     results = []
-    for actions in ([0.0] * N_ACT, [0.3, -0.4, 0.8, 0.0, 0.0], [-0.5, 0.5, 0.0, 0.0, 0.0], [0.6, -0.9, 0.0, 0.0, 0.0]):
+    for actions in ([0.0] * N_ACT, [0.3, -0.4, 0.8, 0.0, 0.0, 0.0], [-0.5, 0.5, 0.0, 0.0, 0.0, 0.4], [0.6, -0.9, 0.0, 0.0, 0.0, 0.0]):
         ret, mse = _episode(env, actions, seed=3)
         window = mse[5:]  # 20 steps; scored from step 5 (T/4)
         expected = len(window) * (1.0 - window[:, 0].mean() / window[:, 1].mean())
@@ -484,7 +493,7 @@ def test_action_zero_reference_is_the_constant_policy_at_the_centres():
     centres runs on the paper-centred env (the reference filter is that policy's filter)."""
     from raukf_gym.envs.config import ActionConfig, ActionParam
 
-    values = {"gamma": 0.03, "chi2_threshold": 2.5, "pf_threshold": 20.0, "pf_cap_deg_h": 50.0, "pf_refractory_s": 700.0}
+    values = {"gamma": 0.03, "chi2_threshold": 2.5, "pf_threshold": 20.0, "pf_cap_deg_h": 50.0, "pf_refractory_s": 700.0, "q_max_ratio": 2.0}
     base = EnvConfig().action
     centred = ActionConfig(
         gamma=dataclasses_replace(base.gamma, center=values["gamma"]),
@@ -493,6 +502,7 @@ def test_action_zero_reference_is_the_constant_policy_at_the_centres():
         pf_threshold=ActionParam(True, 10.0, 1000.0, True, values["pf_threshold"], False),
         pf_cap_deg_h=dataclasses_replace(base.pf_cap_deg_h, center=values["pf_cap_deg_h"]),
         pf_refractory_s=dataclasses_replace(base.pf_refractory_s, center=values["pf_refractory_s"]),
+        q_max_ratio=ActionParam(True, 0.25, 1e4, True, values["q_max_ratio"], False, False),
     )
     kw = dict(episode_duration_s=3000.0, decision_interval_s=100.0, startup_hold_s=500.0)
     env = RAUKFEnv(action=centred, reward={"reference": "action_zero"}, **kw)
@@ -503,7 +513,7 @@ def test_action_zero_reference_is_the_constant_policy_at_the_centres():
     _, mse_paper_env = _episode(paper, a, seed=11)
     # the settings round-trip through the action mapping (1e-16 relative), which the filter amplifies
     np.testing.assert_allclose(mse_paper_env[:, 0], mse[:, 0], rtol=1e-6)
-    moved, _ = _episode(env, [0.4, -0.3, 0.2, 0.0, 0.1], seed=11)
+    moved, _ = _episode(env, [0.4, -0.3, 0.2, 0.0, 0.1, 0.0], seed=11)
     assert moved != 0.0
 
 

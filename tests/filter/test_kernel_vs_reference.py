@@ -24,7 +24,7 @@ def _run_pair(sc, traj, cfg, variant, n_steps=N_STEPS, row=0):
     ref = ReferenceRAUKF(
         traj.q_BI_est0[row], cfg.initial_P(), bf.Q[0].copy(), cfg.R(), cfg.sigma_point_lambda, sc.dt_s,
         q_adapt=q_ad, r_adapt=r_ad, gamma=cfg.gamma, threshold=cfg.chi2_threshold, mu=cfg.mu,
-        floors=tuple(cfg.q_floor.array()),
+        floors=tuple(cfg.q_floor.array()), ceilings=cfg.q_ceiling_ratio * np.diag(cfg.initial_q.matrix()),
     )
     worst = {"q": 0.0, "beta": 0.0, "bm": 0.0, "P": 0.0, "Q": 0.0, "nis": 0.0}
     flags = []
@@ -40,13 +40,13 @@ def _run_pair(sc, traj, cfg, variant, n_steps=N_STEPS, row=0):
         if np.isfinite(ref.nis):
             worst["nis"] = max(worst["nis"], abs(out.rec[0, 0, K.REC_NIS] - ref.nis) / max(1.0, ref.nis))
         flags.append((bool(out.rec[0, 0, K.REC_FAULT]), ref.fault))
-    return worst, flags
+    return worst, flags, bf
 
 
 @pytest.mark.parametrize("variant", ["ukf", "oracle"])
 def test_kernel_matches_numpy_reference_without_adaptation(short_traj, filter_cfg, variant):
     sc, traj = short_traj
-    worst, flags = _run_pair(sc, traj, filter_cfg, variant)
+    worst, flags, _ = _run_pair(sc, traj, filter_cfg, variant)
     assert all(a == b for a, b in flags)
     for key, v in worst.items():
         assert v < 1e-9, f"{variant}: {key} differs by {v:.3g} over {N_STEPS} steps"
@@ -57,11 +57,45 @@ def test_kernel_matches_numpy_reference_with_adaptation(fault_traj, filter_cfg, 
     # First 1000 steps: the start-up transient, where Q adaptation, the floors and (for the
     # RAUKF) R scaling are all active. Feedback through Q loosens the bound to 1e-7.
     sc, traj = fault_traj
-    worst, flags = _run_pair(sc, traj, filter_cfg, variant)
+    worst, flags, _ = _run_pair(sc, traj, filter_cfg, variant)
     assert all(a == b for a, b in flags)
     assert sum(a for a, _ in flags) > 0, "the transient should fire the fault test"
     for key, v in worst.items():
         assert v < 1e-7, f"{variant}: {key} differs by {v:.3g} over {N_STEPS} steps"
+
+
+@pytest.mark.parametrize("ratio", [0.5, 1.0, 3.0])
+def test_q_ceiling_matches_reference(fault_traj, filter_cfg, ratio):
+    """The Q ceiling (q_max_ratio x Q0's diagonal) against the reference's min(., ceiling), through
+    the transient where the uncapped adaptation grows Q."""
+    import dataclasses
+
+    sc, traj = fault_traj
+    cfg = dataclasses.replace(filter_cfg, q_max_ratio=ratio)
+    worst, flags, bf = _run_pair(sc, traj, cfg, "raukf")
+    assert all(a == b for a, b in flags)
+    for key, v in worst.items():
+        assert v < 1e-7, f"ratio {ratio}: {key} differs by {v:.3g} over {N_STEPS} steps"
+    assert bf.counters[0, K.CNT_Q_CEILING] > 0, "the ceiling should have been reached"
+    assert np.all(np.diag(bf.Q[0]) <= ratio * np.diag(filter_cfg.initial_q.matrix()) * (1 + 1e-15))
+
+
+def test_no_ceiling_is_the_paper_filter_bit_for_bit(fault_traj, filter_cfg):
+    """q_max_ratio null (the paper), inf set at run time and a ceiling never reached give the
+    same filter to the last bit."""
+    sc, traj = fault_traj
+    outs = []
+    for ratio in (None, np.inf, 1e12):
+        bf = BatchFilter(1, filter_cfg, sc.dt_s)
+        bf.reset([0], traj.q_BI_est0[:1], "raukf", traj_idx=[0])
+        if ratio is not None:
+            bf.set_params(q_max_ratio=ratio)
+        bf.run(traj, 3000)
+        assert bf.counters[0, K.CNT_Q_CEILING] == 0
+        outs.append((bf.q_hat.copy(), bf.P.copy(), bf.Q.copy()))
+    for o in outs[1:]:
+        for a, b in zip(outs[0], o):
+            assert np.array_equal(a, b)
 
 
 def test_r_scaling_matches_reference_through_the_fault(fault_traj, filter_cfg):
@@ -97,6 +131,6 @@ def test_dropped_sample_skips_update(short_traj, filter_cfg):
     import dataclasses
 
     t2 = dataclasses.replace(traj, mag_nT=mag)
-    worst, flags = _run_pair(sc, t2, filter_cfg, "ukf", n_steps=200)
+    worst, flags, _ = _run_pair(sc, t2, filter_cfg, "ukf", n_steps=200)
     for key, v in worst.items():
         assert v < 1e-9, f"{key} differs by {v:.3g}"

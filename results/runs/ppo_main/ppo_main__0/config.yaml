@@ -3,7 +3,7 @@ args:
   algo: ppo
   env_config: configs/scenarios/train_best_constant.yaml
   n_envs: 64
-  total_timesteps: 2000000
+  total_timesteps: 600000
   max_minutes: 30.0
   seed: 0
   algo_kwargs:
@@ -29,7 +29,7 @@ args:
   eval_seeds: 3
   selection_tolerance: 0.03
   warm_start: zero_action
-  checkpoint_every_steps: 100000
+  checkpoint_every_steps: 200000
   torch_threads: 1
   progress_bar: false
 env:
@@ -94,6 +94,7 @@ env:
       q_gb_rad2_s2: 1.0e-22
       q_mb_nT2: 1.0e-06
     gamma: 0.01
+    q_max_ratio: null
     alpha: 0.01
     mu: 15
     mu_max: 64
@@ -218,15 +219,17 @@ env:
       lo: 0.0001
       hi: 1.0
       log: true
-      center: 0.036281404040243784
+      center: 0.042691161469284776
       off_at_zero: false
+      hold: true
     chi2_threshold:
       learn: true
       lo: 1.0
       hi: 1000.0
       log: true
-      center: 2.0064018642331085
+      center: 1.9716240905517037
       off_at_zero: false
+      hold: true
     mu:
       learn: false
       lo: 2.0
@@ -234,27 +237,39 @@ env:
       log: false
       center: null
       off_at_zero: false
+      hold: true
     pf_threshold:
       learn: true
       lo: 10.0
       hi: 1000.0
       log: true
-      center: 16.646553535204227
+      center: 26.643382342335833
       off_at_zero: false
+      hold: true
     pf_cap_deg_h:
       learn: true
       lo: 5.0
       hi: 300.0
       log: true
-      center: 64.37153915999752
+      center: 65.52260872380752
       off_at_zero: false
+      hold: true
     pf_refractory_s:
       learn: true
       lo: 100.0
       hi: 10000.0
       log: true
-      center: 675.0312521595923
+      center: 473.613842851005
       off_at_zero: false
+      hold: true
+    q_max_ratio:
+      learn: true
+      lo: 0.25
+      hi: 10000.0
+      log: true
+      center: 7.3408610462572765
+      off_at_zero: false
+      hold: false
   reward:
     kind: episode_gain
     reference: action_zero
