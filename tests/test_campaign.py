@@ -202,9 +202,13 @@ def test_ctrl_c_stops_an_evaluation_campaign_and_writes_nothing(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(6.0)  # the pool is up and working
+    # wait for the first finished job: the pool is up and working. A fixed sleep was not enough on a
+    # slow machine, where the signal then landed while the CLI was still importing its libraries
+    first = proc.stderr.readline()
+    assert first.startswith("[evaluate]"), first
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
+    err = first + err
     assert proc.returncode == 130, err[-2000:]
     assert "interrupted" in err and "Traceback" not in err
     assert not out.exists() or not any(f.endswith((".csv", ".json", ".md")) for f in os.listdir(out))
