@@ -201,9 +201,11 @@ def test_ctrl_c_stops_an_evaluation_campaign_and_writes_nothing(tmp_path):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
+        # a shell's background job starts with SIGINT ignored, and Python then installs no Ctrl-C
+        # handler: the child gets the default disposition whoever started the tests
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    # wait for the first finished job: the pool is up and working. A fixed sleep was not enough on a
-    # slow machine, where the signal then landed while the CLI was still importing its libraries
+    # wait for the first finished job: the pool is up and working (not a fixed sleep)
     first = proc.stderr.readline()
     assert first.startswith("[evaluate]"), first
     proc.send_signal(signal.SIGINT)
