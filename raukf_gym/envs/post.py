@@ -99,12 +99,14 @@ RAD_S_TO_DEG_H = 180.0 / np.pi * 3600.0
 DEG_H_RAD_S = 1.0 / RAD_S_TO_DEG_H
 
 
-from raukf_gym.envs.config import REWARD_KINDS  # noqa: E402  (after the tables numba reads)
+from raukf_gym.envs.config import ACTION_NAMES, REWARD_KINDS  # noqa: E402  (after the tables numba reads)
 
 RK_EPISODE_GAIN, RK_RELATIVE_LOG, RK_RELATIVE_MSE, RK_LOG_ERROR = (REWARD_KINDS.index(k) for k in ("episode_gain", "relative_log", "relative_mse", "log_error"))
 # rows of params (N_ACTION_ROWS, n): config.ACTION_NAMES order
-A_GAMMA, A_THRESHOLD, A_MU, A_PF_THRESHOLD, A_PF_CAP, A_PF_REFRACTORY, A_Q_MAX = range(7)
-N_ACTION_ROWS = 7
+A_GAMMA, A_THRESHOLD, A_MU, A_PF_THRESHOLD, A_PF_CAP, A_PF_REFRACTORY, A_Q_MAX = (
+    ACTION_NAMES.index(k) for k in ("gamma", "chi2_threshold", "mu", "pf_threshold", "pf_cap_deg_h", "pf_refractory_s", "q_max_ratio")
+)
+N_ACTION_ROWS = len(ACTION_NAMES)
 # columns of the action mapping act (N_ACTION_ROWS, N_ACT_COLS): ActionParam's fields
 AC_LO, AC_HI, AC_LOG, AC_CENTER, AC_OFF0, AC_HOLD = range(6)
 N_ACT_COLS = 6
