@@ -6,8 +6,8 @@ shipped ones on development seeds only (never the benchmark's 1-20).
 Per setting and seed block (20 seeds each): the benchmark's gyro-bias steps of 20 and 60 deg/h at
 20000 s (median delay to the first detection; undetected count as never), false detections on
 healthy data after 4000 s (nominal and the gyro-step runs before their steps, 100 episodes of
-data), and the RAUKF + response's mean RMSE over the paper RAUKF's on the nominal and
-magnetometer-scale-fault runs. Issue 9 asks for a pooled median <= 100 s with <= 1 false detection
+data), and the RAUKF + response's mean RMSE over the paper RAUKF's on the nominal, the
+magnetometer-scale-fault and the 1-sigma (300 nT) magnetometer-bias-step runs. Issue 9 asks for a pooled median <= 100 s with <= 1 false detection
 per 50 healthy episodes and nominal RMSE within 5 %.
 """
 
@@ -32,9 +32,16 @@ SETTINGS = [
     {"detect_from_horizon": 0, "threshold": 22.0, "min_rise_s": 10.0},
     {"horizons_s": [30.0, 45.0, 200.0], "threshold": 18.0, "min_rise_s": 12.0},
     {"horizons_s": [30.0, 70.0, 200.0], "threshold": 16.0, "min_rise_s": 12.0},
+    # the bias-step GLR (process_fault.py) beside the windows, and alone (window threshold out of reach)
+    {"glr": True, "glr_threshold": 30.0},
+    {"glr": True, "glr_threshold": 26.0, "min_rise_s": 10.0},
+    {"glr": True, "glr_threshold": 30.0, "threshold": 1e9},
+    # ... with the magnetometer-bias-step hypothesis as the isolation test (zg - zm > margin)
+    {"glr": True, "glr_threshold": 26.0, "min_rise_s": 10.0, "glr_margin": 6.0},
+    {"glr": True, "glr_threshold": 26.0, "threshold": 1e9, "min_rise_s": 0.0, "glr_margin": 6.0},
 ]
 BLOCKS = (200, 400)  # first seeds of the development blocks
-SCENARIOS = ("nominal", "gyro_step_20", "gyro_step_60", "mag_scale")
+SCENARIOS = ("nominal", "gyro_step_20", "gyro_step_60", "mag_scale", "mag_bias_300")
 
 
 def score(setting: dict, base_seed: int, seeds: int = 20) -> dict:
@@ -62,7 +69,7 @@ def score(setting: dict, base_seed: int, seeds: int = 20) -> dict:
     return {
         "setting": setting, "block": base_seed, "seeds": seeds, "median_20": float(np.median(d20)), "median_60": float(np.median(d60)),
         "median_pooled": float(np.median(np.concatenate([d20, d60]))), "false": false,
-        "nominal_ratio": ratio("nominal"), "mag_scale_ratio": ratio("mag_scale"),
+        "nominal_ratio": ratio("nominal"), "mag_scale_ratio": ratio("mag_scale"), "mag_bias_ratio": ratio("mag_bias_300"),
     }
 
 
@@ -89,21 +96,27 @@ def main() -> None:
         "against the paper RAUKF on the same seeds.",
         "",
         "| setting | seeds | median delay, 20 deg/h [s] | 60 deg/h [s] | pooled (target <= 100) "
-        "| false detections in 100 healthy episodes (target <= 2) | nominal RMSE ratio (<= 1.05) | scale-fault RMSE ratio |",
-        "|---|---|---|---|---|---|---|---|",
+        "| false detections in 100 healthy episodes (target <= 2) | nominal RMSE ratio (<= 1.05) | scale-fault RMSE ratio "
+        "| 300-nT bias-step RMSE ratio |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         name = json.dumps(r["setting"]) if r["setting"] else "shipped"
         lines.append(
             f"| `{name}` | {r['block']}-{r['block'] + n_seeds - 1} | {r['median_20']:.0f} | {r['median_60']:.0f} | {r['median_pooled']:.1f} | "
-            f"{r['false']:.0f} | {r['nominal_ratio']:.3f} | {r['mag_scale_ratio']:.3f} |"
+            f"{r['false']:.0f} | {r['nominal_ratio']:.3f} | {r['mag_scale_ratio']:.3f} | {r['mag_bias_ratio']:.3f} |"
         )
     lines += [
         "",
         "A 20 deg/h step is found after 130-175 s whatever the setting: the attitude error it drives grows about the",
         "field direction and shows in the perpendicular statistic only as fast as the filter lets it. The pooled median",
         "falls under 100 s only where the 60 deg/h steps are caught in about 60 s, and the settings that do that on one",
-        "block miss on the other (more false detections, nominal RMSE up to 6 % worse). The shipped setting stays.",
+        "block miss on the other (more false detections, nominal RMSE up to 6 % worse). The bias-step GLR (`glr`,",
+        "near the clairvoyant bound of `results/detection_bound.md`) does no better on the 20 deg/h steps; it catches the",
+        "60 deg/h steps in 66 s only with the rise-time rule at 10 s (pooled 105.5 and 113.5 s), and every GLR setting",
+        "takes 1-sigma magnetometer bias steps for gyro faults more often than the windows (RMSE 2.9-5.7 x the paper",
+        "RAUKF's there, against 1.7-1.8 x), with or without the competing magnetometer-bias-step hypothesis",
+        "(`glr_margin`). The shipped setting stays.",
     ]
     write_text_atomic(args.out, "\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -114,6 +114,7 @@ class ReferenceRAUKF:
             S = Pyy + R_eff
             K = Pxy @ np.linalg.inv(S)
             dx = K @ e
+            self.last.update(K=K, w=w_meas - self.beta)  # the rate with the prior bias estimate, as the kernel
             xp = xm + dx
             Pp = Pm - K @ S @ K.T
             Pp = 0.5 * (Pp + Pp.T)
@@ -160,6 +161,8 @@ class ReferenceFaultIsolation:
         self.next_ok = 0
         self.armed = -1
         self.suspect = False
+        self.bank = {}  # the bias-step GLR's onset hypotheses by slot
+        self.glr_armed = -1
 
     def _clear(self):
         self.g[:] = 0
@@ -167,10 +170,44 @@ class ReferenceFaultIsolation:
         self.M1[:] = 0
         self.d[:] = 0
         self.armed = -1
+        self.bank = {}
+        self.glr_armed = -1
 
-    def step(self, k1, have_meas, e, S, y_hat, bm_prior, y, b_ref, dx, P):
+    def _glr(self, k1, b, Si, e, K, w, sig):
+        """The bias-step GLR: every onset hypothesis carries the state-error responses Gamma (9 x 3) to
+        a unit gyro-bias step and to a unit magnetometer-bias step, propagated with
+        Phi = [[I - dt [w x], -dt I, 0], [0, I, 0], [0, 0, I]], seen through H = [[b x], 0, I] and
+        corrected with the filter's gain."""
+        c, dt = self.c, self.dt
+        spacing = max(round(c.glr_spacing_s / dt), 1)
+        if k1 % spacing == 0:
+            start = {"gyro": np.vstack([np.zeros((3, 3)), np.eye(3), np.zeros((3, 3))]), "mag": np.vstack([np.zeros((6, 3)), np.eye(3)])}
+            self.bank[(k1 // spacing) % c.glr_onsets] = {"age": 0, **{f: {"G": G, "h": np.zeros(3), "C": np.zeros((3, 3))} for f, G in start.items()}}
+        Phi = np.eye(9)
+        Phi[:3, :3] -= dt * skew(w)
+        Phi[:3, 3:6] = -dt * np.eye(3)
+        H = np.hstack([skew(b), np.zeros((3, 3)), np.eye(3)])
+        best, best_slot = 0.0, None
+        for slot in sorted(self.bank):
+            hyp = self.bank[slot]
+            z = {}
+            for f in ("gyro", "mag"):
+                sgn = hyp[f]
+                sgn["G"] = Phi @ sgn["G"]
+                G = H @ sgn["G"]
+                sgn["h"] = sgn["h"] + G.T @ Si @ e
+                sgn["C"] = sgn["C"] + G.T @ Si @ G
+                sgn["G"] = sgn["G"] - K @ G
+                A = sgn["C"] + c.eps * np.trace(sgn["C"]) / 3.0 * np.eye(3)
+                z[f] = sgn["h"] @ np.linalg.solve(A, sgn["h"]) / sig**2
+            hyp["age"] += 1
+            if hyp["age"] >= round(c.glr_min_age_s / dt) and z["gyro"] > best and z["gyro"] - z["mag"] > c.glr_margin:
+                best, best_slot = z["gyro"], slot
+        return best, best_slot
+
+    def step(self, k1, have_meas, e, S, y_hat, bm_prior, y, b_ref, dx, P, K=None, w=None):
         c = self.c
-        out = {"z": np.zeros(3), "r": np.nan, "fired": False, "locked": False, "bump": 0.0}
+        out = {"z": np.zeros(3), "r": np.nan, "fired": False, "locked": False, "bump": 0.0, "glr": 0.0}
         sig = np.sqrt(max(self.s2, 1.0))
         indicated = not have_meas
         if have_meas:
@@ -216,14 +253,37 @@ class ReferenceFaultIsolation:
                 self.armed = k1
         else:
             self.armed = -1
-        if k1 < round(c.start_s / self.dt) or k1 < self.next_ok or not zmax > thr:
+        zg, slot = self._glr(k1, b, Si, e, K, w, sig) if c.glr else (0.0, None)
+        out["glr"] = zg
+        if c.glr:
+            if zg > c.arm_fraction * c.glr_threshold:
+                if self.glr_armed < 0:
+                    self.glr_armed = k1
+            else:
+                self.glr_armed = -1
+        by_window, by_glr = zmax > thr, c.glr and zg > c.glr_threshold
+        if k1 < round(c.start_s / self.dt) or k1 < self.next_ok or not (by_window or by_glr):
             return out
-        if k1 - self.armed < round(c.min_rise_s / self.dt) and not self.suspect:
+        armed = self.armed if by_window else self.glr_armed
+        if k1 - armed < round(c.min_rise_s / self.dt) and not self.suspect:
             self.lock_until = k1 + round(c.suspect_lockout_s / self.dt)
             self.suspect = True
             self._clear()
             return out
         self.suspect = False
+        if not by_window:  # the GLR's response: sized from its estimate of the bias step
+            hyp = self.bank[slot]["gyro"]
+            beta_hat = np.linalg.solve(hyp["C"] + c.eps * np.trace(hyp["C"]) / 3.0 * np.eye(3), hyp["h"])
+            err = hyp["G"] @ beta_hat
+            sigma = min(c.bump_gain * np.linalg.norm(err[3:6]), c.bump_cap_deg_h * np.pi / 180 / 3600)
+            out["fired"] = True
+            self.next_ok = k1 + round(c.refractory_s / self.dt)
+            if self.on and sigma > 0:
+                P[:3, :3] += (c.attitude_bump_gain * np.linalg.norm(err[:3])) ** 2 * np.eye(3)
+                P[3:6, 3:6] += sigma**2 * np.eye(3)
+                out["bump"] = sigma
+            self._clear()
+            return out
         rate = np.linalg.norm(self.d[jmax]) / self.dt
         sigma = min(c.bump_gain * rate, c.bump_cap_deg_h * np.pi / 180 / 3600)
         out["fired"] = True

@@ -48,6 +48,8 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/scaling.py": ["--quick"],
         "benchmarks/detector_sweep.py": ["--quick"],
         "benchmarks/q_ceiling.py": ["--quick"],
+        "benchmarks/detection_bound.py": ["--quick"],
+        "benchmarks/simd_prototype.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]

@@ -118,6 +118,14 @@ class ProcessFaultConfig:
     noise_horizon_s: float = param(1000.0, lo=1.0, hi=1e7, doc="[s] time constant of the noise-scale estimate s2")
     start_s: float = param(4000.0, lo=0.0, hi=1e7, doc="[s] no detection before this (the acquisition of the initial error)")
     eps: float = param(0.1, lo=0.0, hi=10.0, doc="regularisation of the information sum, relative to its mean eigenvalue")
+    glr: bool = param(False, doc="also run the bias-step GLR (Willsky and Jones): a bank of onset hypotheses, each with the filter's own response to a gyro-bias step")
+    glr_threshold: float = param(30.0, lo=0.0, lo_open=True, hi=1e9, doc="detection threshold on the GLR statistic (chi-square, 3 dof, per onset hypothesis)")
+    glr_onsets: int = param(12, lo=1, hi=16, doc="onset hypotheses kept (the GLR looks back glr_onsets x glr_spacing_s)")
+    glr_spacing_s: float = param(20.0, lo=1.0, hi=1e5, doc="[s] between onset hypotheses")
+    glr_min_age_s: float = param(20.0, lo=0.0, hi=1e5, doc="[s] a hypothesis younger than this does not declare")
+    glr_margin: float = param(
+        -1e9, lo=-1e9, hi=1e9, doc="a GLR detection needs zg - zm above this, zm the same onset's statistic for a magnetometer-bias step (-1e9: no such test)"
+    )
 
     def constants(self, dt_s: float) -> np.ndarray:
         """The kernel's ``pf_const`` array for sample time ``dt_s``."""
@@ -141,6 +149,12 @@ class ProcessFaultConfig:
         c[pf.PC_ISO_MARGIN] = self.isolation_margin
         c[pf.PC_ISO_ZP] = self.isolation_zp
         c[pf.PC_ISO_LONG] = float(self.isolation_long)
+        c[pf.PC_GLR_ON] = float(self.glr)
+        c[pf.PC_GLR_SLOTS] = self.glr_onsets
+        c[pf.PC_GLR_SPACING] = max(round(self.glr_spacing_s / dt_s), 1)
+        c[pf.PC_GLR_MIN_AGE] = round(self.glr_min_age_s / dt_s)
+        c[pf.PC_GLR_THRESHOLD] = self.glr_threshold
+        c[pf.PC_GLR_MARGIN] = self.glr_margin
         return c
 
 

@@ -56,12 +56,15 @@ from raukf_gym.filter.process_fault import (
     CNT_PF_LOCKED,
     N_PF_OUT,
     N_TERMS,
+    PC_GLR_ON,
     PO_BUMP,
     PO_FIRED,
+    PO_GLR,
     PO_LOCKED,
     PO_R,
     PO_Z,
     PO_ZP_MAX,
+    pf_glr_inputs,
     pf_measurement_terms,
     pf_step,
 )
@@ -134,7 +137,8 @@ REC_R = 44  # normalised magnitude residual r (NaN without a measurement)
 REC_PF_FIRED = 45  # 1 on a process-fault detection
 REC_PF_LOCKED = 46  # 1 in a measurement-fault lockout
 REC_PF_BUMP = 47  # [rad/s] bump sigma applied (0: none)
-N_REC = 48
+REC_PF_GLR = 48  # the bias-step GLR statistic (0 when it is off)
+N_REC = 49
 
 JITTER_LEVELS = (1e-10, 1e-7, 1e-4)
 
@@ -714,6 +718,7 @@ def _record_filter(rb, e, nis, fault, r_scale, Q_b, P_b, pfo):
     rb[REC_PF_FIRED] = pfo[PO_FIRED]
     rb[REC_PF_LOCKED] = pfo[PO_LOCKED]
     rb[REC_PF_BUMP] = pfo[PO_BUMP]
+    rb[REC_PF_GLR] = pfo[PO_GLR]
 
 
 @njit(cache=True)
@@ -786,6 +791,8 @@ def _run_filter(b, st, se, cn, tr, n_steps, stats_b, rec_b, scr):
                 ok = ok and _scaled_innovation_cov(Pyy, R_b, r_scale, Reff, S, Ls, counters, b)
             if ok:
                 _update(Ls, Pxy, e, Sinv, gain, dx, xm, Pm, Pp)
+                if cn.pf_const[PC_GLR_ON] > 0.5:
+                    pf_glr_inputs(terms, gain, gyro_t[k], beta_b)
         elif ok:
             _keep_prediction(Pm, dx, Pp)
         if not (ok and _commit(xm, Pp, qnew, _reset_attitude(xm, q0p, dp, dq, qnew), qh, q_hat_b, beta_b, bm_b, P_b)):

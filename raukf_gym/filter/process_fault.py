@@ -57,6 +57,24 @@ every perpendicular sum is cleared. Detection runs in every filter (``PF_FIRED``
 only filters with the response on (``pf_on``) bump their P, so the others stay bit-identical to
 the filter without it.
 
+**Bias-step GLR** (optional second detector, ``glr``; Willsky and Jones 1976). The windows above
+test for a constant attitude offset; a gyro-bias step ``db`` at onset ``theta`` instead drives the
+filter's state error along a known path ``Gamma_k db``: with ``Gamma = [0; I; 0]`` at the onset,
+each step propagates ``Gamma- = Phi Gamma+`` (``Phi``: attitude rows ``I - dt [w x]`` and ``-dt I``
+on the bias, ``w = w_meas - beta_hat``), is seen through ``H = [[b x], 0, I]`` as the innovation
+response ``G = H Gamma-``, and is corrected by the filter's own gain, ``Gamma+ = Gamma- - K G``. Per
+onset hypothesis
+
+    h = sum_k G_k^T S^-1 e_k,      C = sum_k G_k^T S^-1 G_k,      zg = h^T (C + eps tr(C)/3 I)^-1 h / max(s2, 1)
+
+(chi-square, 3 dof, when healthy; about ``lam + 3`` under a step whose clairvoyant SNR^2 is
+``lam``). ``glr_onsets`` hypotheses ``glr_spacing_s`` apart are kept (a new one replaces the oldest);
+those at least ``glr_min_age_s`` old declare when ``max zg > glr_threshold``, through the same
+lockout, rise-time (on ``zg``'s own arming), bias-model and refractory rules as the windows. Its
+response uses the hypothesis's estimate ``db_hat = (C + ...)^-1 h``: the error it predicts now,
+``Gamma+ db_hat``, sizes the bumps, ``sigma = min(gain |(Gamma+ db_hat)_beta|, cap)`` and ``s_att =
+att_gain |(Gamma+ db_hat)_att|``. Off by default; the windows' detector is unchanged by it.
+
 Numba caches compiled code per source file: after editing this module, clear the cache of
 ``kernel.py`` too (``find . -name '*.nb[ic]' -delete``), which inlines it.
 """
@@ -88,7 +106,21 @@ PS_LAST_ATT_SIGMA = 98  # [rad] attitude sigma of the last bump
 PS_ARMED_SINCE = 99  # sample index since which max_j z has stayed above the arming level (-1: not armed)
 PS_SUSPECT = 100  # 1 after a fast rise was taken for a measurement fault that the magnitude residual has not confirmed
 PS_ZB = 101  # (3,) last measurement-bias statistic zb per horizon
-N_PF_STATE = 104
+PS_GLR_Z = 104  # last GLR statistic (largest over the onset slots)
+PS_GLR_SLOT = 105  # its slot
+PS_GLR_ARMED_SINCE = 106  # sample index since which the GLR statistic has stayed above the arming level (-1: not armed)
+PS_GLR_WORK = 107  # (18,) scratch of one hypothesis step: G (3x3) and S^-1 G (3x3), row-major
+PS_GLR = 125  # N_GLR_SLOTS x N_GL: the onset hypotheses of the bias-step GLR (GL_* columns)
+N_GLR_SLOTS = 16  # most onset hypotheses
+GL_GAMMA = 0  # (9, 3) row-major: response of the state error (true - estimate) to a unit step of the true gyro bias
+GL_H = 27  # (3,) score sum  sum_k G_k^T S_k^-1 e_k
+GL_C = 30  # (6,) packed information sum  sum_k G_k^T S_k^-1 G_k
+GL_AGE = 36  # samples since the onset (-1: slot unused)
+GL_GAMMA_M = 37  # (9, 3): the same for a unit step of the true magnetometer bias (the measurement-fault hypothesis)
+GL_H_M = 64  # (3,) its score sum
+GL_C_M = 67  # (6,) its information sum
+N_GL = 73
+N_PF_STATE = PS_GLR + N_GLR_SLOTS * N_GL
 
 # counters[b, :] columns the detector counts in (raukf_gym.filter.kernel tables the others)
 CNT_PF_FIRED = 8  # process-fault detections
@@ -119,7 +151,13 @@ PC_SUSPECT_LOCKOUT = 14  # [samples] lockout after a fast rise taken for a measu
 PC_ISO_MARGIN = 15  # a detection needs z - zb above this: the attitude model must explain the window better than a constant measurement bias
 PC_ISO_ZP = 16  # ... where the magnitude residual's window statistic zp exceeds this (a hint of a measurement fault)
 PC_ISO_LONG = 17  # 1: compare the two models on the longest window (the field turns most there)
-N_PF_CONST = 18
+PC_GLR_ON = 18  # 1: run the bias-step GLR as a second detector
+PC_GLR_SLOTS = 19  # onset hypotheses in use (<= N_GLR_SLOTS)
+PC_GLR_SPACING = 20  # [samples] between onset hypotheses
+PC_GLR_MIN_AGE = 21  # [samples] a hypothesis younger than this does not declare
+PC_GLR_THRESHOLD = 22  # detection threshold on the GLR statistic (chi-square, 3 dof, per hypothesis)
+PC_GLR_MARGIN = 23  # a GLR detection needs zg - zm above this (zm: the same onset's magnetometer-bias-step statistic)
+N_PF_CONST = 24
 
 # pf_out[:]: what one step of the detector reports (records and stats)
 PO_Z = 0  # (3,)
@@ -130,12 +168,16 @@ PO_LOCKED = 6
 PO_BUMP = 7  # [rad/s] gyro-bias bump sigma applied this step (0: none)
 PO_ATT_BUMP = 8  # [rad] attitude bump sigma applied this step
 PO_THETA = 9  # (3,) [rad] attitude offset estimated from the detecting window (at a bump; else 0)
-N_PF_OUT = 12
+PO_GLR = 12  # the bias-step GLR statistic (0 when it is off)
+N_PF_OUT = 13
 
 # terms[:]: one step's information and score (pf_measurement_terms)
 TM_J = 0  # 12: J6 of the attitude model (6), then of the measurement-bias model (6)
-TM_H = 12  # 6: h of the attitude model (3), then of the measurement-bias model (3)
-N_TERMS = 18
+TM_H = 12  # 6: h of the attitude model (3), then of the measurement-bias model (3); TM_H + 3 is S^-1 e
+TM_B = 18  # 3: predicted body field b = y_hat - b_m_hat [nT] (the GLR's H = [b x])
+TM_W = 21  # 3: estimated body rate w_meas - beta_hat [rad/s] (the GLR's propagation)
+TM_K = 24  # 27: the update's gain K (9, 3) row-major (the GLR's update; zero on a dropped sample)
+N_TERMS = 51
 
 
 def pf_reset_state(state: np.ndarray) -> None:
@@ -159,6 +201,9 @@ def pf_measurement_terms(b0, b1, b2, Sinv, e, terms):
     se0 = Sinv[0, 0] * e[0] + Sinv[0, 1] * e[1] + Sinv[0, 2] * e[2]
     se1 = Sinv[1, 0] * e[0] + Sinv[1, 1] * e[1] + Sinv[1, 2] * e[2]
     se2 = Sinv[2, 0] * e[0] + Sinv[2, 1] * e[1] + Sinv[2, 2] * e[2]
+    terms[TM_B] = b0
+    terms[TM_B + 1] = b1
+    terms[TM_B + 2] = b2
     terms[TM_H + 3] = se0
     terms[TM_H + 4] = se1
     terms[TM_H + 5] = se2
@@ -249,6 +294,105 @@ def _clear_perpendicular(ps):
     for j in range(PS_G, PS_GP):
         ps[j] = 0.0
     ps[PS_ARMED_SINCE] = -1.0
+    _glr_clear(ps)
+
+
+@njit(cache=True, inline="always")
+def pf_glr_inputs(terms, gain, gyro_k, beta):
+    """What the bias-step GLR needs of one update beyond :func:`pf_measurement_terms`: the body rate
+    ``w_meas - beta_hat`` [rad/s] and the gain ``K (9, 3)``."""
+    for i in range(3):
+        terms[TM_W + i] = gyro_k[i] - beta[i]
+    for i in range(9):
+        for j in range(3):
+            terms[TM_K + 3 * i + j] = gain[i, j]
+
+
+@njit(cache=True)
+def _glr_clear(ps):
+    for s in range(N_GLR_SLOTS):
+        ps[PS_GLR + s * N_GL + GL_AGE] = -1.0
+    ps[PS_GLR_Z] = 0.0
+    ps[PS_GLR_ARMED_SINCE] = -1.0
+
+
+@njit(cache=True, inline="always")
+def _glr_start(g):
+    """A new onset hypothesis: the true gyro bias (or, second response, the true magnetometer bias) has
+    just stepped by a unit vector, the estimate not."""
+    for j in range(N_GL):
+        g[j] = 0.0
+    for c in range(3):
+        g[GL_GAMMA + 3 * (3 + c) + c] = 1.0
+        g[GL_GAMMA_M + 3 * (6 + c) + c] = 1.0
+
+
+@njit(cache=True, inline="always")
+def _glr_signature(g, og, oh, oc, W, terms, dt):
+    """One step of one fault signature of an onset hypothesis (module docstring, *bias-step GLR*):
+    propagate its state-error response ``g[og:og+27]``, add its score ``g[oh:oh+3]`` and information
+    ``g[oc:oc+6]``, apply the update's gain."""
+    w0, w1, w2 = terms[TM_W], terms[TM_W + 1], terms[TM_W + 2]
+    b0, b1, b2 = terms[TM_B], terms[TM_B + 1], terms[TM_B + 2]
+    s00, s11, s22, s01, s02, s12 = terms[TM_J + 6], terms[TM_J + 7], terms[TM_J + 8], terms[TM_J + 9], terms[TM_J + 10], terms[TM_J + 11]
+    for c in range(3):
+        # attitude rows: dtheta' = -w x dtheta - dbeta
+        a0, a1, a2 = g[og + c], g[og + 3 + c], g[og + 6 + c]
+        n0 = a0 - dt * (w1 * a2 - w2 * a1) - dt * g[og + 9 + c]
+        n1 = a1 - dt * (w2 * a0 - w0 * a2) - dt * g[og + 12 + c]
+        n2 = a2 - dt * (w0 * a1 - w1 * a0) - dt * g[og + 15 + c]
+        g[og + c], g[og + 3 + c], g[og + 6 + c] = n0, n1, n2
+    # G = W[0:9] (row-major): G[:, c] = [b x] Gamma_att[:, c] + Gamma_mb[:, c], the innovation's
+    # response; A = W[9:18] = S^-1 G
+    for c in range(3):
+        a0, a1, a2 = g[og + c], g[og + 3 + c], g[og + 6 + c]
+        G0 = b1 * a2 - b2 * a1 + g[og + 18 + c]
+        G1 = b2 * a0 - b0 * a2 + g[og + 21 + c]
+        G2 = b0 * a1 - b1 * a0 + g[og + 24 + c]
+        W[c], W[3 + c], W[6 + c] = G0, G1, G2
+        W[9 + c] = s00 * G0 + s01 * G1 + s02 * G2
+        W[12 + c] = s01 * G0 + s11 * G1 + s12 * G2
+        W[15 + c] = s02 * G0 + s12 * G1 + s22 * G2
+    for c in range(3):
+        g[oh + c] += W[0 + c] * terms[TM_H + 3] + W[3 + c] * terms[TM_H + 4] + W[6 + c] * terms[TM_H + 5]
+    g[oc + 0] += W[0] * W[9] + W[3] * W[12] + W[6] * W[15]
+    g[oc + 1] += W[1] * W[10] + W[4] * W[13] + W[7] * W[16]
+    g[oc + 2] += W[2] * W[11] + W[5] * W[14] + W[8] * W[17]
+    g[oc + 3] += W[0] * W[10] + W[3] * W[13] + W[6] * W[16]
+    g[oc + 4] += W[0] * W[11] + W[3] * W[14] + W[6] * W[17]
+    g[oc + 5] += W[1] * W[11] + W[4] * W[14] + W[7] * W[17]
+    for i in range(9):  # the update: Gamma+ = Gamma- - K G
+        k0, k1, k2 = terms[TM_K + 3 * i], terms[TM_K + 3 * i + 1], terms[TM_K + 3 * i + 2]
+        for c in range(3):
+            g[og + 3 * i + c] -= k0 * W[0 + c] + k1 * W[3 + c] + k2 * W[6 + c]
+
+
+@njit(cache=True, inline="always")
+def _glr_bank(ps, pc, k1, terms, scale):
+    """Advance every onset hypothesis by one measurement (a new one every ``PC_GLR_SPACING`` samples,
+    replacing the oldest) and return the largest gyro-bias-step statistic ``zg = h^T C^-1 h`` over
+    those at least ``PC_GLR_MIN_AGE`` old whose ``zg`` exceeds their magnetometer-bias-step ``zm`` by
+    ``PC_GLR_MARGIN``, scaled like z."""
+    n_slots = int(pc[PC_GLR_SLOTS])
+    spacing = int(pc[PC_GLR_SPACING])
+    if k1 % spacing == 0:
+        _glr_start(ps[PS_GLR + ((k1 // spacing) % n_slots) * N_GL : PS_GLR + ((k1 // spacing) % n_slots + 1) * N_GL])
+    zg = 0.0
+    for s in range(n_slots):
+        g = ps[PS_GLR + s * N_GL : PS_GLR + (s + 1) * N_GL]
+        if g[GL_AGE] < 0.0:
+            continue
+        W = ps[PS_GLR_WORK : PS_GLR_WORK + 18]
+        _glr_signature(g, GL_GAMMA, GL_H, GL_C, W, terms, pc[PC_DT])
+        _glr_signature(g, GL_GAMMA_M, GL_H_M, GL_C_M, W, terms, pc[PC_DT])
+        g[GL_AGE] += 1.0
+        if g[GL_AGE] >= pc[PC_GLR_MIN_AGE]:
+            z = _quad_form_inv(g, GL_C, GL_H, pc[PC_EPS]) * scale
+            if z > zg and z - _quad_form_inv(g, GL_C_M, GL_H_M, pc[PC_EPS]) * scale > pc[PC_GLR_MARGIN]:
+                zg = z
+                ps[PS_GLR_SLOT] = s
+    ps[PS_GLR_Z] = zg
+    return zg
 
 
 @njit(cache=True, inline="always")
@@ -309,7 +453,7 @@ def _perpendicular_windows(ps, pc, terms, dx, scale, out):
 
 
 @njit(cache=True, inline="always")
-def _isolated_as_process_fault(ps, pc, k1, jmax, scale):
+def _isolated_as_process_fault(ps, pc, k1, jmax, scale, armed_since):
     """The isolation rules at a crossing of the threshold (module docstring): False where the window
     is better explained by a measurement fault (bias model, or a rise too fast for a gyro-bias change)."""
     zp_now = max(ps[PS_ZP], ps[PS_ZP + 1], ps[PS_ZP + 2])
@@ -322,7 +466,7 @@ def _isolated_as_process_fault(ps, pc, k1, jmax, scale):
         # explains the window as well: wait until the field has turned enough to tell the two
         # apart (an attitude error stays perpendicular to the field)
         return False
-    if k1 - ps[PS_ARMED_SINCE] < pc[PC_MIN_RISE] and ps[PS_SUSPECT] < 0.5:
+    if k1 - armed_since < pc[PC_MIN_RISE] and ps[PS_SUSPECT] < 0.5:
         # the offset appeared faster than a gyro-bias change builds an attitude error: most
         # likely a measurement fault perpendicular to the field, which the magnitude residual
         # cannot see yet -> lockout, no bump. If the lockout passes without magnitude evidence and
@@ -347,6 +491,12 @@ def _bump(ps, pc, jmax, rate, sigma, P, out):
     # which the innovations cannot show until the field turns
     drift = rate * pc[PC_DT] / (1.0 - pc[PC_LAMBDA + jmax])
     s_att = pc[PC_ATT_GAIN] * np.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2] + drift * drift)
+    _apply_bump(ps, sigma, s_att, P, out)
+
+
+@njit(cache=True, inline="always")
+def _apply_bump(ps, sigma, s_att, P, out):
+    """``s_att^2 I`` on P's attitude block, ``sigma^2 I`` on its gyro-bias block; remembered and reported."""
     for i in range(3):
         P[i, i] += s_att * s_att
         P[3 + i, 3 + i] += sigma * sigma
@@ -354,6 +504,43 @@ def _bump(ps, pc, jmax, rate, sigma, P, out):
     ps[PS_LAST_ATT_SIGMA] = s_att
     out[PO_BUMP] = sigma
     out[PO_ATT_BUMP] = s_att
+
+
+@njit(cache=True, inline="always")
+def _bump_glr(ps, pc, pp, P, out):
+    """The response to a GLR detection: the hypothesis's estimate ``beta_hat = C^-1 h`` of the bias
+    step and the state error it predicts now, ``Gamma beta_hat``; ``sigma = min(gain |(Gamma
+    beta_hat)_beta|, cap)`` on the gyro-bias block, ``att_gain |(Gamma beta_hat)_att|`` on the attitude's.
+    Returns sigma."""
+    g = ps[PS_GLR + int(ps[PS_GLR_SLOT]) * N_GL : PS_GLR + (int(ps[PS_GLR_SLOT]) + 1) * N_GL]
+    th = out[PO_THETA : PO_THETA + 3]
+    _solve_packed(g[GL_C : GL_C + 6], g[GL_H : GL_H + 3], pc[PC_EPS], th)  # beta_hat [rad/s], reported in PO_THETA
+    e_att = 0.0
+    e_b = 0.0
+    for i in range(3):
+        va = g[GL_GAMMA + 3 * i] * th[0] + g[GL_GAMMA + 3 * i + 1] * th[1] + g[GL_GAMMA + 3 * i + 2] * th[2]
+        vb = g[GL_GAMMA + 9 + 3 * i] * th[0] + g[GL_GAMMA + 9 + 3 * i + 1] * th[1] + g[GL_GAMMA + 9 + 3 * i + 2] * th[2]
+        e_att += va * va
+        e_b += vb * vb
+    sigma = min(pc[PC_GAIN] * np.sqrt(e_b), pp[PP_CAP])
+    s_att = pc[PC_ATT_GAIN] * np.sqrt(e_att)
+    if pp[PP_ON] > 0.5 and sigma > 0.0:
+        _apply_bump(ps, sigma, s_att, P, out)
+    return sigma
+
+
+@njit(cache=True)
+def _glr_detector(ps, pc, k1, terms, scale, out):
+    """The bias-step GLR as a second detector (``PC_GLR_ON``): its statistic and arming; True where
+    it crosses its threshold. Not inlined: filters without it do not carry its code."""
+    zg = _glr_bank(ps, pc, k1, terms, scale)
+    out[PO_GLR] = zg
+    if zg > pc[PC_ARM] * pc[PC_GLR_THRESHOLD]:
+        if ps[PS_GLR_ARMED_SINCE] < 0.0:
+            ps[PS_GLR_ARMED_SINCE] = k1
+    else:
+        ps[PS_GLR_ARMED_SINCE] = -1.0
+    return zg > pc[PC_GLR_THRESHOLD]
 
 
 @njit(cache=True, inline="always")
@@ -384,15 +571,26 @@ def pf_step(ps, pp, pc, k1, have_meas, r, terms, dx, P, counters, out):
         return
     scale = 1.0 / (sig * sig)
     zmax, jmax = _perpendicular_windows(ps, pc, terms, dx, scale, out)
+    by_glr = pc[PC_GLR_ON] > 0.5 and _glr_detector(ps, pc, k1, terms, scale, out)
     thr = pp[PP_THRESHOLD]
     if zmax > pc[PC_ARM] * thr:
         if ps[PS_ARMED_SINCE] < 0.0:
             ps[PS_ARMED_SINCE] = k1
     else:
         ps[PS_ARMED_SINCE] = -1.0
-    if k1 < pc[PC_START] or k1 < ps[PS_NEXT_OK] or not (zmax > thr):
+    by_window = zmax > thr
+    if k1 < pc[PC_START] or k1 < ps[PS_NEXT_OK] or not (by_window or by_glr):
         return
-    if not _isolated_as_process_fault(ps, pc, k1, jmax, scale):
+    if not _isolated_as_process_fault(ps, pc, k1, jmax, scale, ps[PS_ARMED_SINCE] if by_window else ps[PS_GLR_ARMED_SINCE]):
+        return
+    if not by_window:
+        counters[CNT_PF_FIRED] += 1
+        out[PO_FIRED] = 1.0
+        ps[PS_LAST_STEP] = k1
+        ps[PS_NEXT_OK] = k1 + pp[PP_REFRACTORY]
+        if _bump_glr(ps, pc, pp, P, out) > 0.0 and pp[PP_ON] > 0.5:
+            counters[CNT_PF_BUMPS] += 1
+        _clear_perpendicular(ps)
         return
     # a process fault: size the bump from the mean attitude correction of the detecting horizon
     d0 = ps[PS_D + 3 * jmax]

@@ -21,11 +21,15 @@ def _gyro_step(t0, size, axis="y", dur=100000.0):
     return FaultConfig(kind="gyro_bias_step", axis=axis, t_start_s=t0, duration_s=dur, size=size)
 
 
-@pytest.mark.parametrize("variant", ["raukf", "raukf_pf"])
-def test_statistics_detector_and_bump_match_a_numpy_reference(variant):
+GLR_ONLY = {"glr": True, "threshold": 1e9, "glr_threshold": 30.0, "glr_margin": 2.0}  # the windows cannot fire: every detection is the GLR's
+
+
+@pytest.mark.parametrize("variant,extra", [("raukf", {}), ("raukf_pf", {}), ("raukf", GLR_ONLY), ("raukf_pf", GLR_ONLY)])
+def test_statistics_detector_and_bump_match_a_numpy_reference(variant, extra):
     """Kernel against tests/reference_usque.py step by step through a 60 deg/h gyro-bias step, with
-    the detector started early so that it fires and (raukf_pf) bumps P in the short run."""
-    pfc = ProcessFaultConfig(start_s=600.0)
+    the detector started early so that it fires and (raukf_pf) bumps P in the short run; with the
+    windows' detector, and with the bias-step GLR alone."""
+    pfc = ProcessFaultConfig(start_s=600.0, **extra)
     cfg = FilterConfig(process_fault=pfc)
     sc = short_scenario(2500.0, [_gyro_step(1200.0, 60.0)])
     traj = generate_batch(sc, [5])
@@ -52,9 +56,10 @@ def test_statistics_detector_and_bump_match_a_numpy_reference(variant):
         rec = bf.run(traj, 1, record=True).rec[0, 0]
         ref.step(traj.gyro_rad_s[0, k], traj.mag_nT[0, k + 1], traj.b_ref_filter_I_nT[0, k + 1])
         L = ref.last
-        o = iso.step(k + 1, L["have_meas"], L.get("e"), L.get("S"), L.get("y_hat"), L["bm_prior"], L["y"], L["b_ref"], L["dx"], ref.P)
+        o = iso.step(k + 1, L["have_meas"], L.get("e"), L.get("S"), L.get("y_hat"), L["bm_prior"], L["y"], L["b_ref"], L["dx"], ref.P, L.get("K"), L.get("w"))
         z = rec[K.REC_PF_Z : K.REC_PF_Z + 3]
         worst["z"] = max(worst["z"], np.max(np.abs(z - o["z"]) / np.maximum(1.0, np.abs(o["z"]))))
+        worst["z"] = max(worst["z"], abs(rec[K.REC_PF_GLR] - o["glr"]) / max(1.0, abs(o["glr"])))
         worst["r"] = max(worst["r"], abs(rec[K.REC_R] - o["r"]))
         assert bool(rec[K.REC_PF_FIRED]) == o["fired"], f"detection differs at {k + 1} s"
         assert bool(rec[K.REC_PF_LOCKED]) == o["locked"], f"lockout differs at {k + 1} s"
