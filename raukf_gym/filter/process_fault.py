@@ -106,11 +106,10 @@ PS_LAST_ATT_SIGMA = 98  # [rad] attitude sigma of the last bump
 PS_ARMED_SINCE = 99  # sample index since which max_j z has stayed above the arming level (-1: not armed)
 PS_SUSPECT = 100  # 1 after a fast rise was taken for a measurement fault that the magnitude residual has not confirmed
 PS_ZB = 101  # (3,) last measurement-bias statistic zb per horizon
-PS_GLR_Z = 104  # last GLR statistic (largest over the onset slots)
-PS_GLR_SLOT = 105  # its slot
-PS_GLR_ARMED_SINCE = 106  # sample index since which the GLR statistic has stayed above the arming level (-1: not armed)
-PS_GLR_WORK = 107  # (18,) scratch of one hypothesis step: G (3x3) and S^-1 G (3x3), row-major
-PS_GLR = 125  # N_GLR_SLOTS x N_GL: the onset hypotheses of the bias-step GLR (GL_* columns)
+PS_GLR_SLOT = 104  # slot of the largest GLR statistic of the last step
+PS_GLR_ARMED_SINCE = 105  # sample index since which the GLR statistic has stayed above the arming level (-1: not armed)
+PS_GLR_WORK = 106  # (18,) scratch of one hypothesis step: G (3x3) and S^-1 G (3x3), row-major
+PS_GLR = 124  # N_GLR_SLOTS x N_GL: the onset hypotheses of the bias-step GLR (GL_* columns)
 N_GLR_SLOTS = 16  # most onset hypotheses
 GL_GAMMA = 0  # (9, 3) row-major: response of the state error (true - estimate) to a unit step of the true gyro bias
 GL_H = 27  # (3,) score sum  sum_k G_k^T S_k^-1 e_k
@@ -312,7 +311,6 @@ def pf_glr_inputs(terms, gain, gyro_k, beta):
 def _glr_clear(ps):
     for s in range(N_GLR_SLOTS):
         ps[PS_GLR + s * N_GL + GL_AGE] = -1.0
-    ps[PS_GLR_Z] = 0.0
     ps[PS_GLR_ARMED_SINCE] = -1.0
 
 
@@ -391,7 +389,6 @@ def _glr_bank(ps, pc, k1, terms, scale):
             if z > zg and z - _quad_form_inv(g, GL_C_M, GL_H_M, pc[PC_EPS]) * scale > pc[PC_GLR_MARGIN]:
                 zg = z
                 ps[PS_GLR_SLOT] = s
-    ps[PS_GLR_Z] = zg
     return zg
 
 
@@ -480,9 +477,20 @@ def _isolated_as_process_fault(ps, pc, k1, jmax, scale, armed_since):
 
 
 @njit(cache=True, inline="always")
-def _bump(ps, pc, jmax, rate, sigma, P, out):
-    """The process-fault response: ``sigma^2 I`` on P's gyro-bias block and ``s_att^2 I`` on its
-    attitude block (module docstring)."""
+def _bump(ps, pc, pp, jmax, P, out):
+    """The process-fault response to a detection by the windows: ``sigma^2 I`` on P's gyro-bias block
+    and ``s_att^2 I`` on its attitude block (module docstring), where the response is on. True where
+    P was bumped."""
+    # size the bump from the mean attitude correction of the detecting horizon
+    d0 = ps[PS_D + 3 * jmax]
+    d1 = ps[PS_D + 3 * jmax + 1]
+    d2 = ps[PS_D + 3 * jmax + 2]
+    rate = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / pc[PC_DT]
+    sigma = pc[PC_GAIN] * rate
+    if sigma > pp[PP_CAP]:
+        sigma = pp[PP_CAP]
+    if not (pp[PP_ON] > 0.5 and sigma > 0.0):
+        return False
     # the attitude error the bias change has built up: the weighted least-squares offset
     # theta_hat = (sum lam^(t-k) J_k)^-1 g of the detecting horizon, opened up in P as well
     th = out[PO_THETA : PO_THETA + 3]
@@ -492,6 +500,7 @@ def _bump(ps, pc, jmax, rate, sigma, P, out):
     drift = rate * pc[PC_DT] / (1.0 - pc[PC_LAMBDA + jmax])
     s_att = pc[PC_ATT_GAIN] * np.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2] + drift * drift)
     _apply_bump(ps, sigma, s_att, P, out)
+    return True
 
 
 @njit(cache=True, inline="always")
@@ -510,8 +519,8 @@ def _apply_bump(ps, sigma, s_att, P, out):
 def _bump_glr(ps, pc, pp, P, out):
     """The response to a GLR detection: the hypothesis's estimate ``beta_hat = C^-1 h`` of the bias
     step and the state error it predicts now, ``Gamma beta_hat``; ``sigma = min(gain |(Gamma
-    beta_hat)_beta|, cap)`` on the gyro-bias block, ``att_gain |(Gamma beta_hat)_att|`` on the attitude's.
-    Returns sigma."""
+    beta_hat)_beta|, cap)`` on the gyro-bias block, ``att_gain |(Gamma beta_hat)_att|`` on the attitude's,
+    where the response is on. True where P was bumped."""
     g = ps[PS_GLR + int(ps[PS_GLR_SLOT]) * N_GL : PS_GLR + (int(ps[PS_GLR_SLOT]) + 1) * N_GL]
     th = out[PO_THETA : PO_THETA + 3]
     _solve_packed(g[GL_C : GL_C + 6], g[GL_H : GL_H + 3], pc[PC_EPS], th)  # beta_hat [rad/s], reported in PO_THETA
@@ -524,9 +533,20 @@ def _bump_glr(ps, pc, pp, P, out):
         e_b += vb * vb
     sigma = min(pc[PC_GAIN] * np.sqrt(e_b), pp[PP_CAP])
     s_att = pc[PC_ATT_GAIN] * np.sqrt(e_att)
-    if pp[PP_ON] > 0.5 and sigma > 0.0:
-        _apply_bump(ps, sigma, s_att, P, out)
-    return sigma
+    if not (pp[PP_ON] > 0.5 and sigma > 0.0):
+        return False
+    _apply_bump(ps, sigma, s_att, P, out)
+    return True
+
+
+@njit(cache=True, inline="always")
+def _arm(ps, i_since, z, level, k1):
+    """Keep ``ps[i_since]``, the sample index since which ``z`` has stayed above ``level`` (-1: not)."""
+    if z > level:
+        if ps[i_since] < 0.0:
+            ps[i_since] = k1
+    else:
+        ps[i_since] = -1.0
 
 
 @njit(cache=True)
@@ -535,11 +555,7 @@ def _glr_detector(ps, pc, k1, terms, scale, out):
     it crosses its threshold. Not inlined: filters without it do not carry its code."""
     zg = _glr_bank(ps, pc, k1, terms, scale)
     out[PO_GLR] = zg
-    if zg > pc[PC_ARM] * pc[PC_GLR_THRESHOLD]:
-        if ps[PS_GLR_ARMED_SINCE] < 0.0:
-            ps[PS_GLR_ARMED_SINCE] = k1
-    else:
-        ps[PS_GLR_ARMED_SINCE] = -1.0
+    _arm(ps, PS_GLR_ARMED_SINCE, zg, pc[PC_ARM] * pc[PC_GLR_THRESHOLD], k1)
     return zg > pc[PC_GLR_THRESHOLD]
 
 
@@ -573,38 +589,16 @@ def pf_step(ps, pp, pc, k1, have_meas, r, terms, dx, P, counters, out):
     zmax, jmax = _perpendicular_windows(ps, pc, terms, dx, scale, out)
     by_glr = pc[PC_GLR_ON] > 0.5 and _glr_detector(ps, pc, k1, terms, scale, out)
     thr = pp[PP_THRESHOLD]
-    if zmax > pc[PC_ARM] * thr:
-        if ps[PS_ARMED_SINCE] < 0.0:
-            ps[PS_ARMED_SINCE] = k1
-    else:
-        ps[PS_ARMED_SINCE] = -1.0
+    _arm(ps, PS_ARMED_SINCE, zmax, pc[PC_ARM] * thr, k1)
     by_window = zmax > thr
     if k1 < pc[PC_START] or k1 < ps[PS_NEXT_OK] or not (by_window or by_glr):
         return
     if not _isolated_as_process_fault(ps, pc, k1, jmax, scale, ps[PS_ARMED_SINCE] if by_window else ps[PS_GLR_ARMED_SINCE]):
         return
-    if not by_window:
-        counters[CNT_PF_FIRED] += 1
-        out[PO_FIRED] = 1.0
-        ps[PS_LAST_STEP] = k1
-        ps[PS_NEXT_OK] = k1 + pp[PP_REFRACTORY]
-        if _bump_glr(ps, pc, pp, P, out) > 0.0 and pp[PP_ON] > 0.5:
-            counters[CNT_PF_BUMPS] += 1
-        _clear_perpendicular(ps)
-        return
-    # a process fault: size the bump from the mean attitude correction of the detecting horizon
-    d0 = ps[PS_D + 3 * jmax]
-    d1 = ps[PS_D + 3 * jmax + 1]
-    d2 = ps[PS_D + 3 * jmax + 2]
-    rate = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / pc[PC_DT]
-    sigma = pc[PC_GAIN] * rate
-    if sigma > pp[PP_CAP]:
-        sigma = pp[PP_CAP]
     counters[CNT_PF_FIRED] += 1
     out[PO_FIRED] = 1.0
     ps[PS_LAST_STEP] = k1
     ps[PS_NEXT_OK] = k1 + pp[PP_REFRACTORY]
-    if pp[PP_ON] > 0.5 and sigma > 0.0:
-        _bump(ps, pc, jmax, rate, sigma, P, out)
+    if _bump(ps, pc, pp, jmax, P, out) if by_window else _bump_glr(ps, pc, pp, P, out):
         counters[CNT_PF_BUMPS] += 1
     _clear_perpendicular(ps)
