@@ -51,6 +51,7 @@ class Args:
     name: str = arg("ppo_main", "run name: the default run directory is runs/<name>__<seed>__<time>")
     algo: str = arg("ppo", "ppo or sac")
     env_config: str = arg("configs/scenarios/train.yaml", "EnvConfig YAML of the training env (raukf_gym/RAUKF-v2 defaults)")
+    obs_stack: int = arg(0, "frame stacking (EnvConfig.obs_stack): 0 keeps env_config's (1 by default); S >= 1: the observation is the last S observations")
     n_envs: int = arg(64, "sub-envs of the natively batched vector env")
     total_timesteps: int = arg(1_000_000, "env steps (decision intervals) to train for, over all sub-envs")
     max_minutes: float = arg(45.0, "[min] wall-clock budget: training stops (and saves) when it is used up")
@@ -85,7 +86,9 @@ class Args:
         if not self.name or os.sep in self.name or self.name in (".", ".."):
             raise ConfigError(f"name = {self.name!r} must be a plain directory name (no '{os.sep}')")
         check_ranges(self, {k: 1 for k in ("n_envs", "total_timesteps", "eval_every_steps", "eval_seeds", "checkpoint_every_steps", "torch_threads")})
-        check_ranges(self, {"seed": 0, "max_minutes": 1e-6, "clip_obs": 1e-6})
+        check_ranges(self, {"seed": 0, "max_minutes": 1e-6, "clip_obs": 1e-6, "obs_stack": 0})
+        if self.obs_stack > 16:
+            raise ConfigError(f"obs_stack = {self.obs_stack} is out of range: allowed 0 (env_config's) or 1 .. 16")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -352,7 +355,7 @@ def train(args: Args, run_dir: str, resume: bool = False, command: str = "", ver
     set_random_seed(args.seed)
 
     # 1. env: one natively batched vector env, SB3's VecEnv interface, episode stats, normalisation
-    env_cfg = env_config_from(resolve_input(args.env_config))
+    env_cfg = env_config_from(resolve_input(args.env_config), **({"obs_stack": args.obs_stack} if args.obs_stack else {}))
     venv = SB3VecEnvAdapter(RAUKFVectorEnv(num_envs=args.n_envs, config=env_cfg))
     venv.seed(args.seed)
     venv = VecMonitor(venv)

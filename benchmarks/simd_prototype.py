@@ -418,10 +418,16 @@ def main() -> None:
         + (f"One filter alone is {1 / speed[1]:.1f}x slower: the layout only pays across filters. " if 1 in speed else "")
         + "Where B grows past a few hundred the working set leaves the L2 cache; processing the batch in chunks would keep "
         "the best figure.",
-        "- Issue 12's 0.5 us per step is about 3x under the shipped kernel on the machine of the sections above (1.41-1.46 "
-        "us) and 10x under it on a machine like this session's; the adaptive variants, dropped samples and guards are not "
-        "in the prototype, and a full rewrite of every variant in this layout was not attempted.",
     ]
+    if speed:
+        b_best = min(rows, key=lambda r: r[1])
+        lines.append(
+            f"- Issue 12's target, 0.5 us per RAUKF step at B = 64 and 1024 on one core: the fastest prototype row here "
+            f"(B = {b_best[0]}, {b_best[1]:.3f} us) is {b_best[1] / 0.5:.1f}x above it, the shipped kernel's ukf step at that B "
+            f"{b_best[2] / 0.5:.1f}x; the RAUKF step does more work than the ukf step (Q adaptation, fault test, fault "
+            "isolation). The adaptive variants, dropped samples and guards are not in the prototype, and a full rewrite of "
+            "every variant in this layout was not attempted."
+        )
     text = "\n".join(lines)
     print(text)
     update_section(args.out, "SIMD prototype (issue 12)", text)

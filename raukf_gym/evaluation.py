@@ -141,14 +141,14 @@ class LearnedPolicy:
         self.name = name or f"learned({os.path.basename(os.path.normpath(run_dir))})"
 
     def adapt_env(self, env_cfg: EnvConfig) -> EnvConfig:
-        """The suite's env for this scenario with the action mapping the model was trained with
-        (its action 0 may sit elsewhere, e.g. at the best constant setting)."""
-        return env_cfg if self.train_env is None else dataclasses.replace(env_cfg, action=self.train_env.action)
+        """The suite's env for this scenario with the action mapping and the frame stacking the
+        model was trained with (its action 0 may sit elsewhere, e.g. at the best constant setting)."""
+        return env_cfg if self.train_env is None else dataclasses.replace(env_cfg, action=self.train_env.action, obs_stack=self.train_env.obs_stack)
 
     def check_spaces(self, env_cfg: EnvConfig, spec: str) -> None:
         """The model must take this env's observation and give its action, and have been trained
         on the same physics, filter and decision timing (else a one-line error)."""
-        from raukf_gym.envs.core import OBS_LOW
+        from raukf_gym.envs.core import observation_bounds
 
         if self.train_env is not None:
             differ = [f for f in SHARED_ENV_FIELDS if getattr(self.train_env, f) != getattr(env_cfg, f)]
@@ -159,7 +159,7 @@ class LearnedPolicy:
             env_cfg = self.adapt_env(env_cfg)
         obs_shape = tuple(self.model.observation_space.shape or ())
         act_shape = tuple(self.model.action_space.shape or ())
-        want_obs, want_act = (OBS_LOW.shape[0],), (len(env_cfg.action.learned()),)
+        want_obs, want_act = observation_bounds(env_cfg)[0].shape, (len(env_cfg.action.learned()),)
         if obs_shape != want_obs or act_shape != want_act:
             raise ConfigError(
                 f"policy {spec!r}: the model takes observations {obs_shape} and gives actions {act_shape}; "

@@ -6,7 +6,7 @@ name: ppo_main
 algo: ppo
 env_config: configs/scenarios/train_best_constant.yaml
 n_envs: 64
-total_timesteps: 600000       # env steps of 100 s (decision intervals): what fits max_minutes here (see results/README.md)
+total_timesteps: 1000000      # env steps of 100 s (decision intervals): 9-10 min per run here with two runs side by side (see results/README.md)
 max_minutes: 30.0             # a safety stop: the step budget ends it first on this machine
 seed: 0
 algo_kwargs:

@@ -3,10 +3,11 @@
 # configs/scenarios/validation.yaml, the same scenarios on other seeds). Every policy runs every
 # scenario on the same seeds (paired). The paper scenarios are fixed; the others draw per seed.
 # Earlier suites informed development (results/README.md): base_seed 1000000 (fewer scenarios),
-# and 2000000, whose RAUKF-v1 campaign showed the R-mismatch loss the Q ceiling of RAUKF-v2 answers.
+# 2000000, whose RAUKF-v1 campaign showed the R-mismatch loss the Q ceiling of RAUKF-v2 answers,
+# and 2500000, run on the first RAUKF-v2 policies (606 k steps), after which the runs were trained again.
 env_config: configs/scenarios/train.yaml   # action ranges, decision interval and filter of training
 seeds: 10
-base_seed: 2500000                          # fresh: never used before the RAUKF-v2 final evaluation
+base_seed: 3000000                          # fresh: never used before the final evaluation of the 1 M-step RAUKF-v2 runs
 scenarios:
   - name: paper_nominal
     duration_s: 40000.0

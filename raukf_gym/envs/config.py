@@ -268,6 +268,11 @@ class EnvConfig:
     )
     action: ActionConfig = param(default_factory=ActionConfig)
     reward: RewardConfig = param(default_factory=RewardConfig)
+    obs_stack: int = param(
+        1, lo=1, hi=16,
+        doc="frame stacking: the observation is the last obs_stack observations, newest first (obs_stack frames of the table's entries); "
+        "a new episode fills every frame with its first observation",
+    )  # fmt: skip
     record: bool = param(False, doc="keep per-step filter records of the episode (evaluation)")
 
     def check(self, where: str) -> None:

@@ -44,6 +44,11 @@ from raukf_gym.sim.trajectory import TRUTH_BYTES_PER_SAMPLE, Trajectory, check_f
 #: observation entries (raukf_gym.envs.layout tables them; the env docstring reads the table)
 OBS_SPEC = OBS_TABLE
 
+def observation_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The observation space's low and high: the table's bounds, once per stacked frame."""
+    return np.tile(OBS_LOW, cfg.obs_stack), np.tile(OBS_HIGH, cfg.obs_stack)
+
+
 def cfg_pf_threshold(cfg: EnvConfig) -> float:
     """The detector's threshold while the process-fault response is off (it still reports detections)."""
     return cfg.filter.process_fault.threshold
@@ -134,6 +139,10 @@ class EnvCore:
         self._obs_low = OBS_LOW.astype(np.float64)
         self._obs_high = OBS_HIGH.astype(np.float64)
         self._obs = np.zeros((self.n, N_OBS))
+        # frame stacking (cfg.obs_stack): frame 0 is the newest; a slot marked fresh refills every frame
+        self.obs_stack = int(cfg.obs_stack)
+        self._frames = np.zeros((self.n, self.obs_stack, N_OBS), dtype=np.float32)
+        self._fresh = np.ones(self.n, dtype=bool)
         self._reward = np.zeros(self.n)
         self._info = np.zeros((self.n, N_INFO))
         self._zero_stats = np.zeros((n_f, K.N_STATS))
@@ -217,6 +226,7 @@ class EnvCore:
             self.params[k][i] = v
         self.env_step[i] = 0
         self._memory[i] = 0.0
+        self._fresh[i] = True
         self.records[i] = []
         self._history[i] = np.nan
 
@@ -291,7 +301,22 @@ class EnvCore:
     def _post(self, stats: np.ndarray, have_stats: bool):
         filters, truth, settings, reward, out = self._post_bundles()
         post_step(self.n, have_stats, self.use_reference, stats, filters, truth, settings, reward, out)
-        return self._obs.astype(np.float32), self._reward.copy()
+        obs = self._obs.astype(np.float32)
+        if self.obs_stack == 1:
+            return obs, self._reward.copy()
+        return self._stack(obs, have_stats), self._reward.copy()
+
+    def _stack(self, obs: np.ndarray, have_stats: bool) -> np.ndarray:
+        """Frame stacking: after an interval every slot's frames shift by one; before any
+        interval (a reset) only the fresh slots change, each filling every frame with ``obs``."""
+        f = self._frames
+        if have_stats:
+            f[:, 1:] = f[:, :-1].copy()
+            f[:, 0] = obs
+        if self._fresh.any():  # a new episode (stepped before its reset observation: its first observation)
+            f[self._fresh] = obs[self._fresh, None, :]
+            self._fresh[:] = False
+        return f.reshape(self.n, -1).copy()
 
     def info_dict(self, i: int | None = None) -> dict:
         """The last step's info: arrays over slots, or Python values of slot ``i``."""

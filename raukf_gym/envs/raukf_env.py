@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from raukf_gym.envs.config import EnvConfig, PaperScenarios, draw_scenario, env_config_from, paper_env_config
-from raukf_gym.envs.core import OBS_HIGH, OBS_LOW, OBS_SPEC, EnvCore
+from raukf_gym.envs.core import OBS_SPEC, EnvCore, observation_bounds
 
 
 def _obs_table() -> str:
@@ -80,6 +80,10 @@ class RAUKFEnv(gym.Env):
     entries 23-25 show that movement, in units of the estimate's own 1-sigma:
 
     OBS_TABLE
+
+    Frame stacking (``obs_stack`` = S > 1, default 1): the observation is the last S of these,
+    newest first, ``(38 S,)``; entry ``38 j + i`` is entry ``i`` of ``j`` intervals ago, and a new
+    episode fills every frame with its first observation.
 
     ## Rewards
 
@@ -166,7 +170,7 @@ class RAUKFEnv(gym.Env):
         if k == 0:
             raise ValueError("env.action: at least one of gamma, chi2_threshold, mu must have learn: true")
         self.action_space = spaces.Box(-1.0, 1.0, (k,), np.float32)
-        self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
+        self.observation_space = spaces.Box(*observation_bounds(self.cfg), dtype=np.float32)
         self._needs_reset = True
 
     def _draw(self, rng: np.random.Generator, options: dict):

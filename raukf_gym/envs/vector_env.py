@@ -19,7 +19,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from raukf_gym.envs.config import EnvConfig, PaperScenarios, draw_scenario, env_config_from, paper_env_config
-from raukf_gym.envs.core import OBS_HIGH, OBS_LOW, EnvCore
+from raukf_gym.envs.core import EnvCore, observation_bounds
 
 
 class RAUKFVectorEnv(VectorEnv):
@@ -52,7 +52,7 @@ class RAUKFVectorEnv(VectorEnv):
             self.core.max_steps = min(self.core.max_steps, int(max_episode_steps))
         k = self.core.action_dim
         self.single_action_space = spaces.Box(-1.0, 1.0, (k,), np.float32)
-        self.single_observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
+        self.single_observation_space = spaces.Box(*observation_bounds(cfg), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]

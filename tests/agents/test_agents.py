@@ -68,6 +68,7 @@ def test_resume_continues_the_step_count(trained_run):
         (["seed=-1"], ["seed = -1", ">= 0"]),
         (["total_timesteps=abc"], ["total_timesteps = 'abc'", "int"]),
         (["name=a/b"], ["name = 'a/b'"]),
+        (["obs_stack=17"], ["obs_stack = 17", "1 .. 16"]),
         (["algo_kwargs={n_steps: [1"], ["--set", "not valid YAML"]),
     ],
 )
@@ -232,6 +233,37 @@ def test_tune_scores_a_constant_as_the_env_runs_it(hold_s, pf, q_max):
     np.testing.assert_allclose(fast, env_rmse, rtol=1e-6)
     assert (core.bf.counters[:3, K.CNT_PF_BUMPS].sum() > 0) == pf
     assert (core.bf.counters[:3, K.CNT_Q_CEILING].sum() > 0) == bool(q_max)
+
+
+def test_a_frame_stacked_run_is_evaluated_with_its_own_stacking(tmp_path, tiny_env_config):
+    """obs_stack=2: the model takes two frames, the run's config.yaml says so, and the evaluation
+    of a suite without stacking runs it with two (the stacked frames differ once it has stepped)."""
+    from raukf_gym.envs.config import env_config_from
+    from raukf_gym.evaluation import LearnedPolicy, run_episodes
+
+    run = os.path.join(tmp_path, "tiny_stack")
+    assert cli_main(["train", *as_set(train_args(tiny_env_config, obs_stack=2)), "--out", run, "--quiet"]) == 0
+    assert yaml.safe_load(open(os.path.join(run, "config.yaml")))["env"]["obs_stack"] == 2
+    pol = LearnedPolicy(run)
+    assert pol.model.observation_space.shape == (2 * N_OBS,)
+    suite_env = env_config_from(tiny_env_config, record=True)
+    assert suite_env.obs_stack == 1
+    pol.check_spaces(suite_env, "model:tiny_stack")
+    env_cfg = pol.adapt_env(suite_env)
+    assert env_cfg.obs_stack == 2
+    seen = []
+    pol_predict = pol.predict
+
+    def recording_predict(obs, **kw):
+        seen.append(np.array(obs))
+        return pol_predict(obs, **kw)
+
+    pol.predict = recording_predict
+    core, recs = run_episodes(env_cfg, pol, [3, 4])
+    assert all(len(r) == 1000 for r in recs) and not core.bf.diverged.any()
+    assert seen[0].shape == (2, 2 * N_OBS)
+    np.testing.assert_array_equal(seen[0][:, :N_OBS], seen[0][:, N_OBS:])  # the first observation twice
+    np.testing.assert_array_equal(seen[2][:, N_OBS:], seen[1][:, :N_OBS])  # frame 1 is the previous frame 0
 
 
 def test_sac_trains_saves_and_loads(tmp_path, tiny_env_config):

@@ -177,6 +177,38 @@ def test_vector_env_equals_single_envs_through_autoreset():
     assert k == steps - 1
 
 
+def test_stacked_observation_is_the_last_frames_of_the_single_env_newest_first():
+    """obs_stack = 3 on the vector env through autoresets: frame j is the plain env's observation
+    of j intervals ago within the same episode; a new episode repeats its first observation."""
+    n, seed, steps, stack = 2, 70, 16, 3  # 12-step episodes: one autoreset per sub-env
+    venv = gym.make_vec("raukf_gym/RAUKF-v2", num_envs=n, vectorization_mode="vector_entry_point", obs_stack=stack, **SHORT)
+    assert venv.single_observation_space.shape == (stack * N_OBS,)
+    np.testing.assert_array_equal(venv.single_observation_space.low[N_OBS : 2 * N_OBS], venv.single_observation_space.low[:N_OBS])
+    singles = [gym.make("raukf_gym/RAUKF-v2", **SHORT) for _ in range(n)]
+    actions = np.random.default_rng(1).uniform(-1, 1, (steps, n, N_ACT)).astype(np.float32)
+
+    def expected(history):  # newest first, the episode's first observation repeated
+        frames = history[::-1][:stack]
+        return np.concatenate(frames + [frames[-1]] * (stack - len(frames)))
+
+    vobs, _ = venv.reset(seed=seed)
+    hist = [[e.reset(seed=seed + i)[0]] for i, e in enumerate(singles)]
+    for i in range(n):
+        np.testing.assert_array_equal(vobs[i], np.tile(hist[i][0], stack))
+    resets = 0
+    for k in range(steps):
+        vobs, _, vterm, vtrunc, vinfo = venv.step(actions[k])
+        for i, e in enumerate(singles):
+            o, _, term, trunc, _ = e.step(actions[k, i])
+            hist[i].append(o)
+            if term or trunc:
+                np.testing.assert_array_equal(vinfo["final_obs"][i], expected(hist[i]))
+                hist[i] = [e.reset()[0]]
+                resets += 1
+            np.testing.assert_array_equal(vobs[i], expected(hist[i]), err_msg=f"step {k}, env {i}")
+    assert resets == n
+
+
 def test_actions_are_clipped_and_nan_raises():
     env = gym.make("raukf_gym/RAUKF-v2", **SHORT)
     env.reset(seed=0)
@@ -206,6 +238,7 @@ def test_actions_are_clipped_and_nan_raises():
         ({"decision_interval_s": 0.5}, ["env.decision_interval_s", "1 <= decision_interval_s"]),
         ({"decision_interval_s": 700.0, "episode_duration_s": 600.0}, ["env.decision_interval_s", "episode_duration_s"]),
         ({"bogus": 1}, ["env.bogus", "unknown key"]),
+        ({"obs_stack": 0}, ["env.obs_stack", "1 <= obs_stack <= 16"]),
         ({"reward": {"kind": "mse"}}, ["env.reward.kind", "relative_log"]),
         ({"action": {"gamma": {"lo": 0.1, "hi": 1.0}}}, ["env.action.gamma", "0.01", "out of range"]),
         ({"action": {"mu": {"learn": True, "hi": 100.0}}}, ["env.action.mu.hi", "mu_max"]),

@@ -2,8 +2,9 @@ args:
   name: ppo_main
   algo: ppo
   env_config: configs/scenarios/train_best_constant.yaml
+  obs_stack: 0
   n_envs: 64
-  total_timesteps: 600000
+  total_timesteps: 1000000
   max_minutes: 30.0
   seed: 1
   algo_kwargs:
@@ -121,6 +122,12 @@ env:
       noise_horizon_s: 1000.0
       start_s: 4000.0
       eps: 0.1
+      glr: false
+      glr_threshold: 30.0
+      glr_onsets: 12
+      glr_spacing_s: 20.0
+      glr_min_age_s: 20.0
+      glr_margin: -1000000000.0
   randomize:
     orbits:
     - altitude_km: 550.0
@@ -280,4 +287,5 @@ env:
     divergence_penalty: -20.0
     nees_weight: 0.0
     mag_bias_weight: 0.0
+  obs_stack: 1
   record: false
