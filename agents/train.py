@@ -87,8 +87,11 @@ class Args:
             raise ConfigError(f"name = {self.name!r} must be a plain directory name (no '{os.sep}')")
         check_ranges(self, {k: 1 for k in ("n_envs", "total_timesteps", "eval_every_steps", "eval_seeds", "checkpoint_every_steps", "torch_threads")})
         check_ranges(self, {"seed": 0, "max_minutes": 1e-6, "clip_obs": 1e-6, "obs_stack": 0})
-        if self.obs_stack > 16:
-            raise ConfigError(f"obs_stack = {self.obs_stack} is out of range: allowed 0 (env_config's) or 1 .. 16")
+        from raukf_gym.envs.config import EnvConfig
+
+        stack_hi = next(f for f in dataclasses.fields(EnvConfig) if f.name == "obs_stack").metadata["hi"]  # EnvConfig's bound, checked before any file is written
+        if self.obs_stack > stack_hi:
+            raise ConfigError(f"obs_stack = {self.obs_stack} is out of range: allowed 0 (env_config's) or 1 .. {stack_hi:g}")
 
 
 # ---------------------------------------------------------------------------------------------

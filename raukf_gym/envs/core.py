@@ -44,6 +44,7 @@ from raukf_gym.sim.trajectory import TRUTH_BYTES_PER_SAMPLE, Trajectory, check_f
 #: observation entries (raukf_gym.envs.layout tables them; the env docstring reads the table)
 OBS_SPEC = OBS_TABLE
 
+
 def observation_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
     """The observation space's low and high: the table's bounds, once per stacked frame."""
     return np.tile(OBS_LOW, cfg.obs_stack), np.tile(OBS_HIGH, cfg.obs_stack)
@@ -302,9 +303,9 @@ class EnvCore:
         filters, truth, settings, reward, out = self._post_bundles()
         post_step(self.n, have_stats, self.use_reference, stats, filters, truth, settings, reward, out)
         obs = self._obs.astype(np.float32)
-        if self.obs_stack == 1:
-            return obs, self._reward.copy()
-        return self._stack(obs, have_stats), self._reward.copy()
+        if self.obs_stack > 1:
+            obs = self._stack(obs, have_stats)
+        return obs, self._reward.copy()
 
     def _stack(self, obs: np.ndarray, have_stats: bool) -> np.ndarray:
         """Frame stacking: after an interval every slot's frames shift by one; before any
