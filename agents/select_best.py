@@ -6,10 +6,13 @@
 every run in it). Training picks its best model with ``eval_seeds`` validation episodes per
 scenario (3 by default, to keep training fast); this scores every candidate of the run on
 ``--seeds`` of them (default 10), with the same rule (:func:`raukf_gym.agents.train.selection_score`
-against the run's action-0 policy): each verified checkpoint in ``checkpoints/``, the final model
-and the current best model. With the warm start, the first best model is the untrained policy, so
-it stays a candidate and scores 1. The run's ``best_model.zip``, ``best_vecnormalize.pkl`` and
-``best.json`` become the winner (the winner's verified files copied byte for byte, each atomically, the manifest updated last), and
+against the run's action-0 policy): each verified checkpoint in ``checkpoints/``, the final model,
+the current best model and, with the zero-action warm start, the untrained policy (a candidate's
+model with its action head zeroed, as training starts it: action 0 everywhere, score 1), so a
+second selection can still fall back to it after the first replaced the untrained best model.
+The run's ``best_model.zip``, ``best_vecnormalize.pkl`` and ``best.json`` become the winner (the
+winner's verified files copied byte for byte, the untrained policy's model bytes rebuilt; each
+file atomically, the manifest updated last), and
 ``selection.csv`` records every candidate's score and per-scenario RMSE; for a multi-seed
 directory, its ``learning_curves.png`` is redrawn from them. The suite is the run's
 ``eval_suite`` (the validation suite) unless ``--suite`` names another; the test suite is never
@@ -52,6 +55,21 @@ def _run_args(run_dir: str):
     return load_args(Args, saved, [])
 
 
+def _untrained(candidate: tuple) -> tuple:
+    """The warm-started, untrained policy (action 0 for every observation) as a candidate: a
+    candidate's model with its action head zeroed, as ``train`` starts it (``zero_mean_action``).
+    A run keeps no copy of it once a selection has replaced its first best model, and a later
+    selection must still be able to fall back to it."""
+    from raukf_gym.agents.train import zero_mean_action
+
+    from raukf_gym.policy_io import load_model, with_model
+
+    _, files, _, vn = candidate
+    untrained = load_model(files)  # a fresh copy: the candidate itself stays as it is
+    zero_mean_action(untrained)
+    return ("untrained", with_model(files, untrained), untrained, vn)
+
+
 def select_run(run_dir: str, seeds: int, tolerance: float | None, suite_path: str | None, command: str) -> dict:
     """Score every candidate of one run and make the winner its best model; returns best.json's row."""
     from raukf_gym.agents.train import NormalizedModel, validation_fields, validation_rmse, write_metrics
@@ -68,18 +86,20 @@ def select_run(run_dir: str, seeds: int, tolerance: float | None, suite_path: st
     suite = load_suite(resolve_input(suite_path))
     tol = run_args.selection_tolerance if tolerance is None else float(tolerance)
     ref = validation_rmse(suite, env_cfg, PaperPolicy(env_cfg), seeds)
+    candidates = [(label, files, load_model(files), load_vecnormalize(files)) for label, files in _candidates(run_dir)]
+    if not candidates:
+        raise ConfigError(f"{run_dir}: no checkpoint or model verifies against its manifest; nothing to select from")
+    if run_args.warm_start == "zero_action":
+        candidates.insert(0, _untrained(candidates[-1]))
     rows, best = [], None
-    for label, files in _candidates(run_dir):
-        model, vn = load_model(files), load_vecnormalize(files)
+    for label, files, model, vn in candidates:
         scores, per_scenario = validation_fields(validation_rmse(suite, env_cfg, NormalizedModel(model, vn), seeds), ref, tol)
-        row = {"candidate": label, "timesteps": int(model.num_timesteps), **scores, **per_scenario}
+        row = {"candidate": label, "timesteps": 0 if label == "untrained" else int(model.num_timesteps), **scores, **per_scenario}
         rows.append(row)
         if best is None or row["selection_score"] < best[0]["selection_score"]:  # ties keep the earlier (fewer steps) candidate
-            best = (row, files)
-    if best is None:
-        raise ConfigError(f"{run_dir}: no checkpoint or model verifies against its manifest; nothing to select from")
+            best = (row, files, model, vn)
     write_metrics(os.path.join(run_dir, "selection.csv"), rows)
-    row, files = best
+    row, files, _, _ = best
     copy_policy(files, run_dir, "best")
     out = {**row, "selected_by": command, "eval_seeds": seeds, "selection_tolerance": tol, "suite": suite_path}
     write_json_atomic(os.path.join(run_dir, "best.json"), out)
@@ -116,9 +136,9 @@ def run(ns: argparse.Namespace, command: str) -> int:
     if ns.tolerance is not None and not 0.0 <= ns.tolerance <= 10.0:
         raise ConfigError(f"--tolerance {ns.tolerance} is out of range: allowed 0 <= tolerance <= 10")
     check_backend_arguments(ns)
-    if ns.suite is not None:
-        load_suite(resolve_input(ns.suite))  # a bad suite fails here, before any run is touched
     for r in runs:
+        # a bad suite, or more seeds than it has per scenario, fails here, before any run is touched
+        load_suite(resolve_input(ns.suite or _run_args(r).eval_suite)).all_seeds(ns.seeds)
         if not _candidates(r):
             raise ConfigError(f"{r}: no checkpoint or model verifies against its manifest; nothing to select from")
     t0 = time.time()

@@ -115,12 +115,14 @@ class NormalizedModel:
 
 def validation_rmse(suite, env_cfg, policy, n_seeds: int) -> dict[str, np.ndarray]:
     """Attitude RMSE over each validation scenario's window (lost runs count, see
-    :mod:`raukf_gym.metrics`) on the suite's first ``n_seeds`` seeds: scenario -> (n_seeds,).
+    :mod:`raukf_gym.metrics`) on each scenario's first ``n_seeds`` seeds: scenario -> (n_seeds,).
     The scenarios modify the training env ``env_cfg`` (its physics, filter and action mapping)."""
     from raukf_gym.evaluation import run_scenario
 
-    seeds = [suite.base_seed + i for i in range(n_seeds)]
-    return {sc.name: np.array([r["attitude_rmse_deg"] for r in run_scenario(suite, sc, lambda _: policy, "", seeds, base=env_cfg)]) for sc in suite.scenarios}
+    return {
+        sc.name: np.array([r["attitude_rmse_deg"] for r in run_scenario(suite, sc, lambda _: policy, "", suite.scenario_seeds(sc.name, n_seeds), base=env_cfg)])
+        for sc in suite.scenarios
+    }
 
 
 def suite_mean(rmse: dict[str, np.ndarray]) -> float:

@@ -76,6 +76,7 @@ CASES: list[tuple[str, tuple[str, ...]]] = [
     ("evaluate --suite {tmp}/missing.yaml", ("missing.yaml", "not found")),
     ("evaluate --suite {empty_yaml}", ("is empty",)),
     ("evaluate --seeds 0", ("--seeds 0", "1 <= seeds")),
+    ("evaluate --policies paper --seeds 1001", ("--seeds 1001", "at most 1000", "scenario_seed_stride")),
     ("evaluate --workers 0", ("--workers 0", "1 <= workers")),
     ("evaluate --out {a_file}", ("--out", "is a file")),
     ("select {tmp}/no_run", ("RUN_DIR", "no_run", "not a training run")),

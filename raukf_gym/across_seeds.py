@@ -200,7 +200,9 @@ def markdown(acr: dict) -> str:
         f"Per policy: the suite mean attitude RMSE of each training run (mean over every scenario and paired seed), its interquartile "
         f"mean (IQM) and mean over runs with 95 % stratified-bootstrap CIs ({acr['reps']} resamples of the runs; a baseline is one "
         "deterministic run, so its CI has zero width). Normalised score: each run's scenario mean RMSE / the paper policy's, "
-        "aggregated over runs x scenarios as rliable does (1 = paper; lower is better).",
+        "aggregated over runs x scenarios as rliable does (1 = paper; lower is better). Its IQM drops the int(N / 4) lowest and "
+        "highest of the N = runs x scenarios entries, so it compares policies with the same number of runs only: a one-run "
+        "baseline and a three-run policy that copies it run for run get different normalised IQMs.",
         "",
         "| policy | runs | suite RMSE per run [deg] | IQM [deg] | mean [deg] | normalised IQM | normalised mean |",
         "|---|---|---|---|---|---|---|",

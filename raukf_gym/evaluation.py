@@ -73,15 +73,37 @@ class SuiteConfig:
     env_config: str = param("configs/scenarios/train.yaml", doc="EnvConfig YAML of the training env (relative to the repo)")
     seeds: int = param(10, lo=1, hi=10000, doc="paired seeds per scenario")
     base_seed: int = param(1_000_000, lo=0, hi=2**31 - 1, doc="first seed (held out: training seeds come from np_random)")
+    scenario_seed_stride: int = param(
+        0, lo=0, hi=10**6,
+        doc="0: every scenario runs seeds base_seed + i (one draw shared by all scenarios); S > 0: scenario k runs base_seed + k S + i "
+        "(independent draws per scenario, at most S seeds each). Policies are paired either way",
+    )  # fmt: skip
     scenarios: tuple[SuiteScenario, ...] = param(default_factory=tuple)
 
     def check(self, where: str) -> None:
         if not self.scenarios:
             raise ConfigError(f"{where}.scenarios must hold at least one scenario")
+        if self.scenario_seed_stride and self.seeds > self.scenario_seed_stride:
+            raise ConfigError(f"{where}.seeds = {self.seeds} is out of range: allowed at most scenario_seed_stride = {self.scenario_seed_stride}")
         names = [s.name for s in self.scenarios]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ConfigError(f"{where}.scenarios: duplicate names {dup}")
+
+
+    def scenario_seeds(self, scenario: str, n: int | None = None) -> list[int]:
+        """The episode seeds of one scenario (by name): ``n`` of them (default ``seeds``)."""
+        n = self.seeds if n is None else n
+        if self.scenario_seed_stride == 0:
+            return [self.base_seed + i for i in range(n)]
+        if n > self.scenario_seed_stride:
+            raise ConfigError(f"--seeds {n} is out of range: this suite allows at most {self.scenario_seed_stride} (scenario_seed_stride)")
+        k = [s.name for s in self.scenarios].index(scenario)
+        return [self.base_seed + k * self.scenario_seed_stride + i for i in range(n)]
+
+    def all_seeds(self, n: int | None = None) -> set[int]:
+        """Every seed the suite runs with ``n`` seeds per scenario (default ``seeds``)."""
+        return {s for sc in self.scenarios for s in self.scenario_seeds(sc.name, n)}
 
 
 def load_suite(path: str) -> SuiteConfig:
@@ -456,13 +478,12 @@ def campaign_jobs(suite: SuiteConfig, specs: Sequence[str], seeds: int | None = 
     from raukf_gym.campaign import Job
 
     n = seeds or suite.seeds
-    seed_list = [suite.base_seed + i for i in range(n)]
     runs = expand_specs(specs)
     return [
         Job(
             f"{sc.name}/{p.label}" + (f"#{p.train_seed}" if p.train_seed is not None else ""),
             "raukf_gym.evaluation:scenario_job",
-            {"suite": suite, "scenario": sc.name, "spec": p.spec, "label": p.label, "seeds": seed_list, "train_seed": p.train_seed},
+            {"suite": suite, "scenario": sc.name, "spec": p.spec, "label": p.label, "seeds": suite.scenario_seeds(sc.name, n), "train_seed": p.train_seed},
         )
         for sc in suite.scenarios
         for p in runs
@@ -531,13 +552,19 @@ def mean_ci(x: np.ndarray, level: float = 0.95) -> tuple[float, float]:
     return float(x.mean()), float(h)
 
 
+#: relative difference below which a pair ties in :func:`paired_test`
+TIE_RTOL = 1e-6
+
+
 def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
     """Paired comparison of ``a`` against ``b`` (same seeds): mean difference ``a - b``, its CI,
     the two-sided Wilcoxon signed-rank p-value and the ratio of means.
 
     Pairs where either value is undefined (NaN) cannot be compared and are counted in
     ``n_undefined``; infinite values ("never") stay in: equal infinities tie, an infinite
-    difference takes the largest rank.
+    difference takes the largest rank. Values within ``TIE_RTOL`` of each other tie too (float32
+    rounding of an action: two policies that set the same values differ by about 1e-7), so the
+    signed-rank test never reads rounding noise as an effect.
     """
     from scipy.stats import wilcoxon
 
@@ -545,7 +572,8 @@ def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
     ok = ~(np.isnan(a) | np.isnan(b))
     a, b = a[ok], b[ok]
     with np.errstate(invalid="ignore"):
-        d = np.where(a == b, 0.0, a - b)
+        rounding = np.isfinite(a) & np.isfinite(b) & (np.abs(a - b) <= TIE_RTOL * np.maximum(np.abs(a), np.abs(b)))
+        d = np.where((a == b) | rounding, 0.0, a - b)
     mean, h = mean_ci(d)
     p = float(wilcoxon(d).pvalue) if d.size >= 2 and np.any(d != 0) else 1.0
     mb = float(np.mean(b)) if b.size else float("nan")
@@ -603,12 +631,14 @@ def _fmt(v: float, d: int = 4) -> str:
 
 def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, command: str, elapsed_s: float, target_rows: list[dict], campaign: dict | None = None) -> str:
     pols = list(dict.fromkeys(r["policy"] for r in rows))
-    n = len({r["seed"] for r in rows})
+    n = max(len({r["seed"] for r in rows if r["scenario"] == sc}) for sc in {r["scenario"] for r in rows})  # per scenario
     lines = [
         "# Evaluation: learned vs paper vs best constant vs UKF",
         "",
         f"Made by `{command}` in {elapsed_s:.0f} s ({time.strftime('%Y-%m-%d', time.gmtime())}). {n} paired seeds per scenario "
-        f"(from {suite.base_seed}); every policy sees the same truth, noise and faults. Cells: mean ± 95 % CI half-width; "
+        + (f"(from {suite.base_seed}, the same draws in every scenario)" if not suite.scenario_seed_stride
+           else f"(scenario k: from {suite.base_seed} + {suite.scenario_seed_stride} k, independent draws per scenario)")
+        + "; every policy sees the same truth, noise and faults. Cells: mean ± 95 % CI half-width; "
         "in brackets the ratio to the paper policy's mean and the paired Wilcoxon p-value. "
         f"Lost runs (numerically diverged, or final attitude error above {LOST_BOUND_DEG:g} deg) stay in every mean: after a "
         f"divergence every sample counts as {LOST_ERROR_DEG:g} deg.",

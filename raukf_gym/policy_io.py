@@ -18,6 +18,7 @@ was written, but whoever can write the files can also write the manifest.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -125,6 +126,11 @@ class LoadedFiles:
     algo: str
     model: bytes
     vecnormalize: bytes | None
+
+
+def with_model(files: LoadedFiles, model) -> LoadedFiles:
+    """``files`` with ``model`` in place of its model (the VecNormalize bytes kept as they are)."""
+    return dataclasses.replace(files, model=_model_bytes(model))
 
 
 def read_policy_files(directory: str, which: str = "final") -> LoadedFiles:

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from raukf_gym import across_seeds
-from raukf_gym.evaluation import expand_specs, load_suite
+from raukf_gym.evaluation import campaign_jobs, expand_specs, load_suite
 
 REPO = os.path.join(os.path.dirname(__file__), "..")
 
@@ -25,17 +25,39 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
     assert {"gyro_bias_step", "gyro_bias_ramp", "mag_scale"} <= kinds  # issue 11: trained-size process and scale faults
     assert any(s.randomize is not None and s.randomize.mag_sigma_nT[0] >= 600.0 for s in test.scenarios)  # an R mismatch
     ranges = {
-        "validation": range(val.base_seed, val.base_seed + val.seeds),
-        "test": range(test.base_seed, test.base_seed + test.seeds),
+        "validation": val.all_seeds(),
+        "test": test.all_seeds(),
         "test before issue 11": range(1_000_000, 1_000_010),
         "test of RAUKF-v1 (issue 11)": range(2_000_000, 2_000_010),
+        "test of the 606 k RAUKF-v2 runs": range(2_500_000, 2_500_010),
+        "test of the 1 M RAUKF-v2 runs, shared draws": range(3_000_000, 3_000_010),
         "tuning": range(800_000, 800_048),
         "training env streams": range(0, 1000),
     }
+    assert len(val.all_seeds()) == len(test.all_seeds()) == len(test.scenarios) * test.seeds  # independent draws per scenario
     names = list(ranges)
     for i, a in enumerate(names):
         for b in names[i + 1 :]:
             assert not set(ranges[a]) & set(ranges[b]), (a, b)
+
+
+def test_scenario_seed_stride_gives_each_scenario_its_own_draws():
+    import dataclasses
+
+    from raukf_gym.config import ConfigError
+
+    test = load_suite(os.path.join(REPO, "configs", "scenarios", "test.yaml"))
+    names = [s.name for s in test.scenarios]
+    assert test.scenario_seeds(names[0]) == list(range(3_500_000, 3_500_010))
+    assert test.scenario_seeds(names[2], 3) == [3_502_000, 3_502_001, 3_502_002]  # scenario k: base + 1000 k + i
+    shared = dataclasses.replace(test, scenario_seed_stride=0)
+    assert shared.scenario_seeds(names[0]) == shared.scenario_seeds(names[-1]) == list(range(3_500_000, 3_500_010))
+    with pytest.raises(ConfigError, match="at most 1000"):
+        test.scenario_seeds(names[0], 1001)
+    with pytest.raises(ConfigError, match="seeds = 1001"):
+        dataclasses.replace(test, seeds=1001).check("suite")
+    jobs = campaign_jobs(test, ["paper"], 2)
+    assert [j.kwargs["seeds"] for j in jobs] == [test.scenario_seeds(n, 2) for n in names]
 
 
 def _rows(policy, scenario, values, train_seed="", fmax=None):

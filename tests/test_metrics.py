@@ -136,6 +136,11 @@ def test_paired_test_by_hand():
     assert r["n"] == 2 and r["n_undefined"] == 1 and r["diff"] == 0.5
     r = paired_test(np.array([np.inf, 1.0, 2.0]), np.array([np.inf, 0.5, 1.0]))  # equal "never"s tie
     assert r["diff"] == pytest.approx(0.5) and r["n"] == 3
+    # rounding noise (float32 actions) ties: no effect, p = 1; a real 1e-4 difference does not tie
+    b = np.linspace(0.1, 2.0, 12)
+    assert paired_test(b * (1 + 2.5e-7), b)["p"] == 1.0 and paired_test(b * (1 + 2.5e-7), b)["diff"] == 0.0
+    assert paired_test(b * (1 + 1e-4), b)["p"] == pytest.approx(2 / 2**12)
+    assert paired_test(np.array([np.inf, 2.0, 3.0]), np.array([1.0, 1.0, 1.0]))["diff"] == np.inf  # "never" against a time does not tie
 
 
 def test_evaluate_claims_by_hand():

@@ -50,6 +50,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/q_ceiling.py": ["--quick"],
         "benchmarks/detection_bound.py": ["--quick"],
         "benchmarks/simd_prototype.py": ["--quick"],
+        "benchmarks/suite_headroom.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]

@@ -4,10 +4,12 @@
 # scenario on the same seeds (paired). The paper scenarios are fixed; the others draw per seed.
 # Earlier suites informed development (results/README.md): base_seed 1000000 (fewer scenarios),
 # 2000000, whose RAUKF-v1 campaign showed the R-mismatch loss the Q ceiling of RAUKF-v2 answers,
-# and 2500000, run on the first RAUKF-v2 policies (606 k steps), after which the runs were trained again.
+# 2500000, run on the first RAUKF-v2 policies (606 k steps), after which the runs were trained again,
+# and 3000000 (shared draws), run once on the 1 M-step runs; since then each scenario draws its own seeds.
 env_config: configs/scenarios/train.yaml   # action ranges, decision interval and filter of training
 seeds: 10
-base_seed: 3000000                          # fresh: never used before the final evaluation of the 1 M-step RAUKF-v2 runs
+base_seed: 3500000                          # fresh: never used before the final evaluation with independent draws
+scenario_seed_stride: 1000                  # scenario k: seeds 3500000 + 1000 k + i (independent draws per scenario)
 scenarios:
   - name: paper_nominal
     duration_s: 40000.0

@@ -5,6 +5,8 @@
 env_config: configs/scenarios/train.yaml
 seeds: 10
 base_seed: 1500000
+scenario_seed_stride: 1000                  # scenario k: seeds 1500000 + 1000 k + i, its own draws (with shared draws one draw,
+                                            # seed 1500003, held 85 % of the best constant's suite sum: results/suite_headroom.md)
 scenarios:
   - name: paper_nominal
     duration_s: 40000.0

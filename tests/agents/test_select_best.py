@@ -34,8 +34,10 @@ def test_select_scores_every_candidate_and_installs_the_winner(two_runs, tmp_pat
     assert cli_main(["select", str(parent), "--seeds", "2", "--quiet"]) == 0
     for run in ("tiny__0", "tiny__1"):
         rows = list(csv.DictReader(open(parent / run / "selection.csv")))
-        assert [r["candidate"] for r in rows][-2:] == ["final", "best"]
-        assert len(rows) == (n_ckpt if run == "tiny__0" else len(rows) - 2) + 2
+        assert [r["candidate"] for r in rows][-2:] == ["final", "best"] and rows[0]["candidate"] == "untrained"
+        assert len(rows) == (n_ckpt if run == "tiny__0" else len(rows) - 3) + 3
+        # the untrained policy is the action-0 reference itself: the same episodes, the same errors
+        assert float(rows[0]["selection_score"]) == 1.0 and float(rows[0]["ratio_to_reference"]) == 1.0 and rows[0]["timesteps"] == "0"
         scores = np.array([float(r["selection_score"]) for r in rows])
         best = json.load(open(parent / run / "best.json"))
         assert best["selection_score"] == pytest.approx(scores.min())
@@ -57,6 +59,33 @@ def test_select_scores_every_candidate_and_installs_the_winner(two_runs, tmp_pat
     LearnedPolicy(str(run0), which="best")
     # the original runs were not touched
     assert not (two_runs / "tiny__0" / "selection.csv").exists()
+
+
+def test_a_second_selection_can_still_fall_back_to_the_untrained_policy(two_runs, tmp_path, monkeypatch):
+    """Once a selection has installed a checkpoint as the best model, the untrained policy is no
+    longer on disk; the next selection rebuilds it (action head zeroed) and installs it when it wins."""
+    import raukf_gym.agents.train as train_mod
+    from raukf_gym.agents.select_best import select_run
+
+    from raukf_gym.evaluation import LearnedPolicy
+
+    run = tmp_path / "run"
+    shutil.copytree(two_runs / "tiny__0", run)
+    real = train_mod.validation_fields
+
+    def only_action_zero_passes(rmse, ref_rmse, tolerance):
+        scores, per_scenario = real(rmse, ref_rmse, tolerance)
+        same = all(np.array_equal(rmse[k], ref_rmse[k]) for k in ref_rmse)
+        return {**scores, "selection_score": 1.0 if same else 2.0}, per_scenario
+
+    monkeypatch.setattr(train_mod, "validation_fields", only_action_zero_passes)
+    assert select_run(str(run), 2, None, None, "test")["candidate"] == "untrained"
+    best = json.load(open(run / "best.json"))
+    assert (best["candidate"], best["timesteps"]) == ("untrained", 0)
+    policy = LearnedPolicy(str(run), which="best")  # verifies against the updated manifest
+    obs = np.random.default_rng(0).normal(size=(6, *policy.model.observation_space.shape)).astype(np.float32)
+    action, _ = policy.predict(obs, deterministic=True)
+    assert action.shape == (6, *policy.model.action_space.shape) and np.all(action == 0.0)
 
 
 def test_select_refuses_bad_input_in_one_line(two_runs, tmp_path, capsys):
