@@ -90,7 +90,6 @@ class SuiteConfig:
         if dup:
             raise ConfigError(f"{where}.scenarios: duplicate names {dup}")
 
-
     def scenario_seeds(self, scenario: str, n: int | None = None) -> list[int]:
         """The episode seeds of one scenario (by name): ``n`` of them (default ``seeds``)."""
         n = self.seeds if n is None else n
