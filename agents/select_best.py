@@ -136,9 +136,10 @@ def run(ns: argparse.Namespace, command: str) -> int:
     if ns.tolerance is not None and not 0.0 <= ns.tolerance <= 10.0:
         raise ConfigError(f"--tolerance {ns.tolerance} is out of range: allowed 0 <= tolerance <= 10")
     check_backend_arguments(ns)
-    for r in runs:
+    for suite_path in dict.fromkeys(ns.suite or _run_args(r).eval_suite for r in runs):
         # a bad suite, or more seeds than it has per scenario, fails here, before any run is touched
-        load_suite(resolve_input(ns.suite or _run_args(r).eval_suite)).all_seeds(ns.seeds)
+        load_suite(resolve_input(suite_path)).all_seeds(ns.seeds)
+    for r in runs:
         if not _candidates(r):
             raise ConfigError(f"{r}: no checkpoint or model verifies against its manifest; nothing to select from")
     t0 = time.time()

@@ -125,6 +125,33 @@ class GammaRule:
         return (a[0] if obs.ndim == 1 else a), state
 
 
+class OnsetSwitch:
+    """The best constant until each episode's true fault onset, then ``changes`` for ``window_s``.
+    It reads the truth (the onset, drawn from the episode seed exactly as the env draws it), so it
+    is a bound, not a policy. SB3's predict signature, one call per decision for the whole batch."""
+
+    def __init__(self, env_cfg, values: dict, changes: dict, window_s: float, seeds: list[int]):
+        from gymnasium.utils import seeding
+
+        from raukf_gym.envs.config import draw_scenario
+        from raukf_gym.policies import ConstantPolicy
+
+        self.variant = "raukf"
+        self._before = ConstantPolicy(env_cfg=env_cfg, **values)._a
+        self._after = ConstantPolicy(env_cfg=env_cfg, **{**values, **changes})._a
+        faults = [draw_scenario(env_cfg, seeding.np_random(int(s))[0]).faults for s in seeds]
+        self._onset_s = np.array([min((f.t_start_s for f in fs), default=math.inf) for fs in faults])
+        self._window_s, self._step_s, self._decision = window_s, env_cfg.decision_interval_s, 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        if episode_start is not None and np.all(episode_start):
+            self._decision = 0
+        t0_s = self._decision * self._step_s
+        self._decision += 1
+        on = (t0_s + self._step_s > self._onset_s) & (t0_s < self._onset_s + self._window_s)  # the decision that holds the onset switches
+        return np.where(on[:, None], self._after[None], self._before[None]).astype(np.float32), state
+
+
 def load(shared: bool):
     """The validation suite, or with ``shared`` its seeds shared by every scenario (``scenario_seed_stride: 0``)."""
     import dataclasses
@@ -143,42 +170,6 @@ def seed_list(suite, scenario: str, seeds: int, dev: bool, shared: bool) -> list
     return [DEV_BASE_SEED + k * DEV_STRIDE + i for i in range(seeds)]
 
 
-def run_clairvoyant(label: str, scenario: str, seeds: int, shared: bool = False) -> dict:
-    """The best constant, switched to the case's values from each seed's true fault onset on."""
-    from gymnasium.utils import seeding
-
-    from raukf_gym.envs.config import draw_scenario
-    from raukf_gym.envs.core import EnvCore
-    from raukf_gym.evaluation import run_metrics, scenario_env_config
-    from raukf_gym.policies import ConstantPolicy
-
-    suite = load(shared)
-    sc = next(s for s in suite.scenarios if s.name == scenario)
-    cfg = scenario_env_config(suite, sc)
-    values = json.load(open(BEST))["values"]
-    _, changes, window_s = next(c for c in CLAIRVOYANT if c[0] == label)
-    episode_seeds = seed_list(suite, scenario, seeds, False, shared)
-    core = EnvCore(cfg, len(episode_seeds), lambda rng, options: draw_scenario(cfg, rng))
-    for i, s in enumerate(episode_seeds):
-        core.reset_slot(i, seeding.np_random(int(s))[0], int(s), {"variant": "raukf"})
-    core.reset_observation()
-    before = ConstantPolicy(env_cfg=cfg, **values)._a.astype(np.float64)
-    after = ConstantPolicy(env_cfg=cfg, **{**values, **changes})._a.astype(np.float64)
-    onset_s = np.array([min((f.t_start_s for f in core.scenarios[i].faults), default=math.inf) for i in range(len(episode_seeds))])
-    step_s = cfg.decision_interval_s
-    done = np.zeros(len(episode_seeds), bool)
-    for k in range(core.max_steps):
-        t0_s = k * step_s
-        on = (t0_s + step_s > onset_s) & (t0_s < onset_s + window_s)  # the decision that holds the onset switches
-        _, _, term, trunc = core.step(np.where(on[:, None], after[None], before[None]))
-        done |= term | trunc
-        if done.all():
-            break
-    rows = run_metrics(sc, core, [core.episode_records(i) for i in range(len(episode_seeds))])
-    r = np.array([x["attitude_rmse_deg"] for x in rows])
-    return {"case": label, "scenario": scenario, "mean": float(r.mean()), "lost": int(sum(x["lost"] for x in rows))}
-
-
 def run_case(label: str, scenario: str, seeds: int, dev: bool = False, shared: bool = False) -> dict:
     from raukf_gym.evaluation import run_scenario
     from raukf_gym.policies import ConstantPolicy, make_policy
@@ -188,6 +179,8 @@ def run_case(label: str, scenario: str, seeds: int, dev: bool = False, shared: b
     values = json.load(open(BEST))["values"]
     const = {c[0]: c for c in CONSTANTS}
     rules = {r[0]: r for r in RULES}
+    clairvoyant = {c[0]: c for c in CLAIRVOYANT}
+    episode_seeds = seed_list(suite, scenario, seeds, dev, shared)
     if label.startswith("model:"):
         from raukf_gym.evaluation import policy_from_spec
 
@@ -195,6 +188,11 @@ def run_case(label: str, scenario: str, seeds: int, dev: bool = False, shared: b
 
         def make(env_cfg):
             return policy_from_spec(spec, env_cfg)
+    elif label in clairvoyant:
+        _, changes, window_s = clairvoyant[label]
+
+        def make(env_cfg):
+            return OnsetSwitch(env_cfg, values, changes, window_s, episode_seeds)
     elif label in rules:
         _, g, w, z = rules[label]
 
@@ -206,7 +204,7 @@ def run_case(label: str, scenario: str, seeds: int, dev: bool = False, shared: b
     else:
         def make(env_cfg):
             return ConstantPolicy(env_cfg=env_cfg, **{**values, **const[label][2]})
-    rows = run_scenario(suite, sc, make, label, seed_list(suite, scenario, seeds, dev, shared))
+    rows = run_scenario(suite, sc, make, label, episode_seeds)
     r = np.array([x["attitude_rmse_deg"] for x in rows])
     return {"case": label, "scenario": scenario, "mean": float(r.mean()), "lost": int(sum(x["lost"] for x in rows)), "per_seed": r.tolist()}
 
@@ -237,9 +235,9 @@ def main() -> None:
     clair_names = [s for s in CLAIRVOYANT_SCENARIOS if s in names]
     dev_seeds = 2 if args.quick else DEV_SEEDS
     t0 = time.perf_counter()
-    jobs = [(run_case, c, s) for s in names for c in labels] + [(run_clairvoyant, c, s) for s in clair_names for c in clair]
+    jobs = [(c, s) for s in names for c in labels] + [(c, s) for s in clair_names for c in clair]
     with ProcessPoolExecutor(args.workers) as pool:
-        futures = [pool.submit(fn, c, s, seeds, shared=shared) for fn, c, s in jobs]
+        futures = [pool.submit(run_case, c, s, seeds, shared=shared) for c, s in jobs]
         dev_cases = DEV_CASES + (LEARNED_RUNS[:1] if args.quick else LEARNED_RUNS)
         dev_futures = [pool.submit(run_case, c, s, dev_seeds, True, shared) for s in names for c in dev_cases]
         res = [f.result() for f in futures]
