@@ -36,7 +36,9 @@ class ActionParam:
 
     ``hold``: during ``startup_hold_s`` the parameter keeps the filter config's value whatever the
     action (settings that can make the acquisition of the initial error converge wrong); else the
-    action's value is in force from the first decision.
+    action's value is in force from the first decision. ``hold_value: center`` holds it at the
+    value action 0 maps to instead (the Q ceiling, whose paper value, none, loses the filter when
+    R is too small, but which a learned tuner should not move during the acquisition either).
     """
 
     learn: bool = param(True, doc="part of the action (else fixed at the filter config value)")
@@ -46,6 +48,7 @@ class ActionParam:
     center: float | None = param(None, lo=0.0, lo_open=True, doc="value at action 0 (null: the filter config value)")
     off_at_zero: bool = param(False, doc="a <= 0 is 'none' (process-fault response off, no Q ceiling: inf); a > 0 maps to hi .. lo (log)")
     hold: bool = param(True, doc="the filter config's value during startup_hold_s, whatever the action")
+    hold_value: str = param("paper", choices=("paper", "center"), doc="what hold keeps in force: the filter config's value (paper) or action 0's (center)")
 
     def check(self, where: str) -> None:
         if not self.lo < self.hi:
@@ -110,7 +113,7 @@ class ActionConfig:
         return [n for n in ACTION_NAMES if getattr(self, n).learn]
 
 
-REWARD_KINDS = ("episode_gain", "relative_log", "relative_mse", "log_error")
+REWARD_KINDS = ("episode_gain", "relative_log", "relative_mse", "log_error", "rmse_gain")
 REWARD_REFERENCES = ("paper", "action_zero")
 
 
@@ -122,6 +125,7 @@ class RewardConfig:
         "episode_gain",
         choices=REWARD_KINDS,
         doc="episode_gain: the return is N (1 - MSE / MSE_ref) over the scored window, monotone in the episode's RMSE; "
+        "rmse_gain: the return is N (RMSE_ref - RMSE) / 1 deg over it, so its expectation is N times the gain in the mean episode RMSE; "
         "relative_log: log10 error vs the reference; relative_mse: squared-error gain over it, running per-episode scale; log_error: -log10 error",
     )
     # episode_gain's reference is the setting an untrained policy starts from, so its gains are
@@ -136,17 +140,20 @@ class RewardConfig:
         lo=0.0,
         hi=1.0,
         hi_open=True,
-        doc="episode_gain: intervals that start at or after this fraction of the episode are scored (the evaluation's RMSE window [T/4, T))",
+        doc="episode_gain, rmse_gain: intervals that start at or after this fraction of the episode are scored (the evaluation's RMSE window [T/4, T))",
     )
     clip: float | None = param(
-        None, lo=0.0, lo_open=True, hi=1e4, doc="|reward| bound of the error term (null: 50 for episode_gain and relative_mse, 5 for the log kinds)"
+        None, lo=0.0, lo_open=True, hi=1e4, doc="|reward| bound of the error term (null: 50 for episode_gain, rmse_gain and relative_mse, 5 for the log kinds)"
     )
     # losing to the paper settings costs more than beating them earns: the log reward alone lets
     # the large gains on healthy data pay for a worse response to a fault
     harm_weight: float = param(4.0, lo=1.0, hi=100.0, doc="relative_log / relative_mse only: factor on a negative term (agent worse than the reference)")
     error_floor_deg: float = param(1e-3, lo=1e-9, hi=1.0, doc="[deg] errors below this count as this (log terms; episode_gain's reference MSE floor)")
     divergence_penalty: float = param(
-        -20.0, lo=-1e4, hi=0.0, doc="reward of a step on which the filter diverges (episode_gain: -clip for that interval and every scored interval left instead)"
+        -20.0,
+        lo=-1e4,
+        hi=0.0,
+        doc="reward of a step on which the filter diverges (episode_gain, rmse_gain: -clip for that interval and every scored interval left instead)",
     )
     nees_weight: float = param(0.0, lo=0.0, hi=100.0, doc="weight of -|log10(NEES / 3)|")
     mag_bias_weight: float = param(0.0, lo=0.0, hi=100.0, doc="weight of -log10(1 + RMS magnetometer-bias error / 10 nT)")
@@ -155,11 +162,11 @@ class RewardConfig:
     def clip_value(self) -> float:
         if self.clip is not None:
             return float(self.clip)
-        return 50.0 if self.kind in ("episode_gain", "relative_mse") else 5.0
+        return 50.0 if self.kind in ("episode_gain", "rmse_gain", "relative_mse") else 5.0
 
     @property
     def uses_reference(self) -> bool:
-        return self.kind in ("episode_gain", "relative_log", "relative_mse")
+        return self.kind in ("episode_gain", "rmse_gain", "relative_log", "relative_mse")
 
 
 @dataclass(frozen=True)

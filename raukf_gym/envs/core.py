@@ -122,7 +122,8 @@ class EnvCore:
         self.centers = cfg.centers()
         self._params = np.array([np.full(self.n, v) for v in self.fixed.values()])  # (N_ACTION_ROWS, n), ACTION_NAMES rows
         self.params = {k: self._params[j] for j, k in enumerate(self.fixed)}
-        self._paper_params = np.array(list(self.fixed.values()))  # in force during startup_hold_s
+        # in force during startup_hold_s on the held rows: the paper value, or action 0's (hold_value: center)
+        self._hold_params = np.array([self._held_value(cfg, k, v) for k, v in self.fixed.items()])
         self._hold_steps = float(cfg.startup_hold_steps)
         self._mu_max = float(cfg.filter.mu_max)
         self._learned_rows = np.array([ACTION_NAMES.index(k) for k in self.learned], dtype=np.int64)
@@ -164,6 +165,12 @@ class EnvCore:
         self._n_scored = float(self.max_steps - first_scored)
 
     # ------------------------------------------------------------------ reset
+    @staticmethod
+    def _held_value(cfg: EnvConfig, name: str, paper: float) -> float:
+        """The value of parameter ``name`` during the start-up hold (used only where it is held)."""
+        p = getattr(cfg.action, name)
+        return float(p.to_value(0.0, paper)) if p.hold_value == "center" else paper
+
     def reset_slot(self, i: int, rng: np.random.Generator, seed: int | None, options: dict | None) -> None:
         """Start a new episode in slot ``i``: draw its scenario with ``rng``, generate its truth.
 
@@ -247,10 +254,10 @@ class EnvCore:
         bf = self.bf
         limits = (self._mu_max, bf.dt_s, cfg_pf_threshold(self.cfg))
         out = (bf.gamma, bf.chi2_threshold, bf.mu, bf.pf_param[:n], bf.q_max_ratio)
-        bad = map_actions(a, self._learned_rows, self._act, self._params, bf.step, self._hold_steps, self._paper_params, out, limits)
+        bad = map_actions(a, self._learned_rows, self._act, self._params, bf.step, self._hold_steps, self._hold_params, out, limits)
         if self._ref_action_zero:
             out = (bf.gamma[n:], bf.chi2_threshold[n:], bf.mu[n:], bf.pf_param[n:], bf.q_max_ratio[n:])
-            map_actions(self._zero_actions, self._learned_rows, self._act, self._ref_params, bf.step[n:], self._hold_steps, self._paper_params, out, limits)
+            map_actions(self._zero_actions, self._learned_rows, self._act, self._ref_params, bf.step[n:], self._hold_steps, self._hold_params, out, limits)
         if bad >= 0:
             env, j = divmod(bad, self.action_dim)
             where = f"env {env}, " if self.n > 1 else ""

@@ -128,10 +128,12 @@ MEMORY_TABLE: tuple[MemoryEntry, ...] = (
     MemoryEntry("gyro_bias_move_slow", 1, "-", "slow average of gyro_bias_move"),
     MemoryEntry("gyro_bias_start", 3, "rad/s", "gyro-bias estimate at the start of the interval"),
     MemoryEntry("mag_bias_start", 3, "nT", "magnetometer-bias estimate at the start of the interval"),
-    MemoryEntry("ref_mse_sum", 1, "deg^2", "sum of the reference filter's interval MSEs (relative_mse: after the hold; episode_gain: in the scored window)"),
+    MemoryEntry("ref_mse_sum", 1, "deg^2", "sum of the reference filter's interval MSEs (relative_mse: after the hold; episode_gain, rmse_gain: in the scored window)"),
     MemoryEntry("ref_mse_count", 1, "-", "how many intervals that sum holds"),
-    MemoryEntry("learner_mse_sum", 1, "deg^2", "episode_gain: the learner's sum over the same intervals"),
-    MemoryEntry("return_so_far", 1, "-", "episode_gain: the return so far, c (1 - learner sum / reference sum)"),
+    MemoryEntry("learner_mse_sum", 1, "deg^2", "episode_gain, rmse_gain: the learner's sum over the same intervals"),
+    MemoryEntry(
+        "return_so_far", 1, "-", "episode_gain: the return so far, c (1 - learner sum / reference sum); rmse_gain: sqrt(c) (sqrt(reference sum) - sqrt(learner sum))"
+    ),
 )
 MEMORY_INDEX: dict[str, int] = {}
 _c = 0

@@ -101,7 +101,9 @@ DEG_H_RAD_S = 1.0 / RAD_S_TO_DEG_H
 
 from raukf_gym.envs.config import ACTION_NAMES, REWARD_KINDS  # noqa: E402  (after the tables numba reads)
 
-RK_EPISODE_GAIN, RK_RELATIVE_LOG, RK_RELATIVE_MSE, RK_LOG_ERROR = (REWARD_KINDS.index(k) for k in ("episode_gain", "relative_log", "relative_mse", "log_error"))
+RK_EPISODE_GAIN, RK_RELATIVE_LOG, RK_RELATIVE_MSE, RK_LOG_ERROR, RK_RMSE_GAIN = (
+    REWARD_KINDS.index(k) for k in ("episode_gain", "relative_log", "relative_mse", "log_error", "rmse_gain")
+)
 # rows of params (N_ACTION_ROWS, n): config.ACTION_NAMES order
 A_GAMMA, A_THRESHOLD, A_MU, A_PF_THRESHOLD, A_PF_CAP, A_PF_REFRACTORY, A_Q_MAX = (
     ACTION_NAMES.index(k) for k in ("gamma", "chi2_threshold", "mu", "pf_threshold", "pf_cap_deg_h", "pf_refractory_s", "q_max_ratio")
@@ -119,7 +121,7 @@ PostTruth = namedtuple("PostTruth", "q_true beta_true bm_true fault_mask mag")
 PostSettings = namedtuple("PostSettings", "gamma thr mu pf_thr pf_cap pf_ref q_max act log_p0 log_q0")
 #: reward settings and the interval: samples per interval, dt [s], interval [s], reward kind (index in
 #: config.REWARD_KINDS), clip, harm and NEES / magnetometer-bias weights, divergence penalty, start-up
-#: hold [samples], error floor [deg], first scored sample, scored intervals (episode_gain)
+#: hold [samples], error floor [deg], first scored sample, scored intervals (episode_gain, rmse_gain)
 PostReward = namedtuple(
     "PostReward", "interval dt interval_s kind clip harm_w nees_w mb_w div_pen hold_steps err_floor score_from n_scored"
 )
@@ -314,8 +316,9 @@ def _clip_obs(o, low, high):
 def _episode_gain_term(b, n, st, s1, fl, mem, rc):
     """episode_gain: the return so far is c (1 - A_c / R_c) over the c scored intervals (A, R: the
     learner's and the reference's summed interval MSEs); each reward is its increment, so the
-    episode's return is N (1 - MSE / MSE_ref) over the scored window. ``s1``: the interval's
-    steps (at least 1)."""
+    episode's return is N (1 - MSE / MSE_ref) over the scored window. rmse_gain: the return so far
+    is c (sqrt(R_c / c) - sqrt(A_c / c)) [deg], so the episode's is N (RMSE_ref - RMSE).
+    ``s1``: the interval's steps (at least 1)."""
     diverged = fl.diverged
     if diverged[b]:
         return -rc.clip * max(rc.n_scored - mem[M_REF_COUNT], 1.0)  # this and every scored interval left, at the bound
@@ -325,9 +328,13 @@ def _episode_gain_term(b, n, st, s1, fl, mem, rc):
     mem[M_REF_COUNT] += 1.0
     mem[M_LEARNER_SUM] += st[b, K.ST_ERR_SQ_SUM] / s1
     c = mem[M_REF_COUNT]
-    fl_sq = c * rc.err_floor * rc.err_floor  # errors below the floor count as the floor
-    ref_sum = max(mem[M_REF_SUM], fl_sq)
-    phi = c * (ref_sum - max(mem[M_LEARNER_SUM], fl_sq)) / ref_sum  # 0 exactly when the learner is the reference
+    if rc.kind == RK_RMSE_GAIN:
+        # in degrees, not relative: an episode weighs in as it weighs in a suite's mean RMSE
+        phi = np.sqrt(c) * (np.sqrt(mem[M_REF_SUM]) - np.sqrt(mem[M_LEARNER_SUM]))
+    else:
+        fl_sq = c * rc.err_floor * rc.err_floor  # errors below the floor count as the floor
+        ref_sum = max(mem[M_REF_SUM], fl_sq)
+        phi = c * (ref_sum - max(mem[M_LEARNER_SUM], fl_sq)) / ref_sum  # 0 exactly when the learner is the reference
     term = min(max(phi - mem[M_RETURN], -rc.clip), rc.clip)
     mem[M_RETURN] = phi
     return term
@@ -340,7 +347,8 @@ def _reward(b, n, use_ref, st, fl, mem, rc):
     steps = st[b, K.ST_STEPS]
     s1 = steps if steps > 1.0 else 1.0
     a_log = _mean_log_err(st, b)
-    if use_ref and rc.kind == RK_EPISODE_GAIN:
+    episode_kind = rc.kind == RK_EPISODE_GAIN or rc.kind == RK_RMSE_GAIN
+    if use_ref and episode_kind:
         term = _episode_gain_term(b, n, st, s1, fl, mem, rc)
     elif use_ref and rc.kind == RK_RELATIVE_MSE:
         # squared-error gain over the paper filter in units of the paper filter's mean squared
@@ -359,7 +367,7 @@ def _reward(b, n, use_ref, st, fl, mem, rc):
         term = r_log - a_log
     else:
         term = -a_log
-    if use_ref and rc.kind != RK_EPISODE_GAIN:
+    if use_ref and not episode_kind:
         if term < 0.0:
             term *= rc.harm_w  # losing to the reference
         term = min(max(term, -rc.clip), rc.clip)
@@ -371,7 +379,7 @@ def _reward(b, n, use_ref, st, fl, mem, rc):
     if rc.mb_w > 0:
         mbe = np.sqrt(st[b, K.ST_MB_ERR_SQ_SUM] / s1)
         term -= rc.mb_w * min(np.log10(1.0 + mbe / 10.0), 6.0)
-    if (diverged[b] and rc.kind != RK_EPISODE_GAIN) or not np.isfinite(term):
+    if (diverged[b] and not episode_kind) or not np.isfinite(term):
         term = rc.div_pen
     return term
 

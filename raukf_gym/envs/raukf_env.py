@@ -97,6 +97,11 @@ class RAUKFEnv(gym.Env):
       increment of that running figure (clipped to ``clip``), and a diverged filter gets
       ``-clip`` times the scored intervals left. Monotone in the episode's RMSE; a loss to the
       reference is a negative return.
+    - ``rmse_gain``: the return is ``N (RMSE_ref - RMSE) / 1 deg`` over the same window (each
+      reward the increment of ``c (RMSE_ref,c - RMSE_c)`` over the first ``c`` scored intervals,
+      clipped to ``clip``; divergence as for ``episode_gain``). In degrees rather than relative to
+      the reference, so the expected return is ``N`` times the gain in the mean episode RMSE, the
+      quantity a suite averages: a 1-deg episode counts 25 times a 0.04-deg one.
     - ``relative_log``: ``d = mean_k log10 e_k^ref - mean_k log10 e_k``,
       ``r = clip(d if d >= 0 else harm_weight * d, -5, 5)`` with ``harm_weight`` = 4.
       Positive when the agent beats the paper settings; the scenario's own difficulty (and the

@@ -315,6 +315,26 @@ def test_startup_hold_runs_the_paper_settings_until_it_ends():
     assert np.all(info["q_diag"] <= 0.25 * np.diag(env.cfg.filter.initial_q.matrix()) * (1 + 1e-15))
 
 
+def test_hold_value_center_holds_the_q_ceiling_at_action_zeros_value():
+    """hold_value: center keeps action 0's value in force during the start-up hold (the Q ceiling of
+    train_best_constant_q_hold.yaml), then the action's; hold_value: paper (the default) the paper's."""
+    from raukf_gym.envs.config import ActionConfig, ActionParam
+
+    ceiling = ActionParam(True, 0.25, 10000.0, True, 7.0, False, True, "center")
+    env = RAUKFEnv(**{**SHORT, "startup_hold_s": 150.0}, action=dataclasses_replace(ActionConfig(), q_max_ratio=ceiling))
+    env.reset(seed=5)
+    for k in range(5):
+        _, r, _, _, info = env.step(np.array([1.0, -1.0, 1.0, 0.0, 0.0, 1.0], np.float32))
+        assert env.core.bf.q_max_ratio[0] == pytest.approx(7.0 if k < 3 else 10000.0)
+        assert np.isinf(env.core.bf.q_max_ratio[1])  # the paper reference: no ceiling
+    env = RAUKFEnv(**{**SHORT, "startup_hold_s": 150.0}, action=dataclasses_replace(ActionConfig(), q_max_ratio=dataclasses_replace(ceiling, hold_value="paper")))
+    env.reset(seed=5)
+    env.step(np.array([1.0, -1.0, 1.0, 0.0, 0.0, 1.0], np.float32))
+    assert np.isinf(env.core.bf.q_max_ratio[0])  # held at the paper's: none
+    with pytest.raises(ConfigError, match="hold_value"):
+        RAUKFEnv(action={"q_max_ratio": {"hold_value": "action"}}, **SHORT)
+
+
 def test_log_error_reward_runs_without_reference():
     env = RAUKFEnv(reward={"kind": "log_error"}, **SHORT)
     env.reset(seed=2)
@@ -505,6 +525,28 @@ def test_episode_gain_return_is_n_times_one_minus_the_mse_ratio_over_the_window(
     assert len(set(np.round(rmse, 6))) == 4 and list(np.argsort(-returns)) == list(np.argsort(rmse))  # higher return <=> lower RMSE
 
 
+def test_rmse_gain_return_is_n_times_the_rmse_difference_in_degrees():
+    """rmse_gain: the return is N (RMSE_ref - RMSE) / 1 deg over the intervals from T/4, by hand
+    from the infos; unlike episode_gain it is not relative, so two episodes weigh in by their
+    RMSE difference in degrees, as they weigh in a suite's mean RMSE."""
+    env = RAUKFEnv(episode_duration_s=2000.0, decision_interval_s=100.0, startup_hold_s=0.0, reward={"kind": "rmse_gain", "clip": 1000.0})
+    assert env.cfg.reward.reference == "paper"  # the paper filter's start-up errors move c RMSE by more than the default clip of 50
+    results = []
+    for actions in ([0.0] * N_ACT, [0.3, -0.4, 0.8, 0.0, 0.0, 0.0], [-0.5, 0.5, 0.0, 0.0, 0.0, 0.4], [0.6, -0.9, 0.0, 0.0, 0.0, 0.0]):
+        ret, mse = _episode(env, actions, seed=3)
+        window = mse[5:]  # 20 steps; scored from step 5 (T/4)
+        rmse, rmse_ref = np.sqrt(window[:, 0].mean()), np.sqrt(window[:, 1].mean())
+        np.testing.assert_allclose(ret, len(window) * (rmse_ref - rmse), rtol=1e-9, atol=1e-9)
+        results.append((ret, rmse))
+    assert results[0][0] == 0.0  # the paper action is the reference
+    returns, rmse = np.array(results).T
+    assert len(set(np.round(rmse, 6))) == 4 and list(np.argsort(-returns)) == list(np.argsort(rmse))
+    env.reset(seed=1)
+    env.core.bf.P[0] = -np.eye(9)  # a diverged learner: -clip for this and every scored interval left, as episode_gain
+    _, r, term, _, info = env.step(np.zeros(N_ACT, np.float32))
+    assert term and info["diverged"] and r == -1000.0 * 15
+
+
 def test_train_best_constant_yaml_centres_action_zero_on_the_tuned_setting():
     import dataclasses
     import json
@@ -519,6 +561,32 @@ def test_train_best_constant_yaml_centres_action_zero_on_the_tuned_setting():
     assert {k: centers[k] for k in best} == best  # exactly the shipped tuning result
     assert cfg.reward.reference == "action_zero" and cfg.reward.kind == "episode_gain"
     assert dataclasses.replace(cfg, action=EnvConfig().action, reward=EnvConfig().reward) == EnvConfig()
+
+
+def test_train_rmse_gain_yaml_is_train_best_constant_with_the_reward_in_degrees():
+    import dataclasses
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+
+    root = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "scenarios")
+    cfg = env_config_from(os.path.join(root, "train_rmse_gain.yaml"))
+    base = env_config_from(os.path.join(root, "train_best_constant.yaml"))
+    assert cfg.reward.kind == "rmse_gain" and cfg.reward.reference == "action_zero" and cfg.reward.clip_value == 200.0
+    assert dataclasses.replace(cfg, reward=base.reward) == base
+
+
+def test_train_best_constant_q_hold_yaml_differs_only_in_holding_the_q_ceiling_at_its_centre():
+    import dataclasses
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+
+    root = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "scenarios")
+    cfg = env_config_from(os.path.join(root, "train_best_constant_q_hold.yaml"))
+    base = env_config_from(os.path.join(root, "train_best_constant.yaml"))
+    assert cfg.action.q_max_ratio == dataclasses.replace(base.action.q_max_ratio, hold=True, hold_value="center")
+    assert dataclasses.replace(cfg, action=base.action) == base
 
 
 def test_action_zero_reference_is_the_constant_policy_at_the_centres():
