@@ -97,9 +97,9 @@ def select_run(run_dir: str, seeds: int, tolerance: float | None, suite_path: st
         row = {"candidate": label, "timesteps": 0 if label == "untrained" else int(model.num_timesteps), **scores, **per_scenario}
         rows.append(row)
         if best is None or row["selection_score"] < best[0]["selection_score"]:  # ties keep the earlier (fewer steps) candidate
-            best = (row, files, model, vn)
+            best = (row, files)
     write_metrics(os.path.join(run_dir, "selection.csv"), rows)
-    row, files, _, _ = best
+    row, files = best
     copy_policy(files, run_dir, "best")
     out = {**row, "selected_by": command, "eval_seeds": seeds, "selection_tolerance": tol, "suite": suite_path}
     write_json_atomic(os.path.join(run_dir, "best.json"), out)
