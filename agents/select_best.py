@@ -7,7 +7,8 @@ every run in it). Training picks its best model with ``eval_seeds`` validation e
 scenario (3 by default, to keep training fast); this scores every candidate of the run on
 ``--seeds`` of them (default 10), with the same rule (:func:`raukf_gym.agents.train.selection_score`
 against the run's action-0 policy): each verified checkpoint in ``checkpoints/``, the final model,
-the current best model and, with the zero-action warm start, the untrained policy (a candidate's
+the current best model (each distinct policy scored once: candidates with the same bytes, such as
+the final model and the last checkpoint, share one row's numbers) and, with the zero-action warm start, the untrained policy (a candidate's
 model with its action head zeroed, as training starts it: action 0 everywhere, score 1), so a
 second selection can still fall back to it after the first replaced the untrained best model.
 The run's ``best_model.zip``, ``best_vecnormalize.pkl`` and ``best.json`` become the winner (the
@@ -91,9 +92,12 @@ def select_run(run_dir: str, seeds: int, tolerance: float | None, suite_path: st
         raise ConfigError(f"{run_dir}: no checkpoint or model verifies against its manifest; nothing to select from")
     if run_args.warm_start == "zero_action":
         candidates.insert(0, _untrained(candidates[-1]))
-    rows, best = [], None
+    rows, best, scored = [], None, {}
     for label, files, model, vn in candidates:
-        scores, per_scenario = validation_fields(validation_rmse(suite, env_cfg, NormalizedModel(model, vn), seeds), ref, tol)
+        same_bytes = (files.model, files.vecnormalize)  # the final model is the last checkpoint, the best one an earlier candidate
+        if same_bytes not in scored:
+            scored[same_bytes] = validation_fields(validation_rmse(suite, env_cfg, NormalizedModel(model, vn), seeds), ref, tol)
+        scores, per_scenario = scored[same_bytes]
         row = {"candidate": label, "timesteps": 0 if label == "untrained" else int(model.num_timesteps), **scores, **per_scenario}
         rows.append(row)
         if best is None or row["selection_score"] < best[0]["selection_score"]:  # ties keep the earlier (fewer steps) candidate

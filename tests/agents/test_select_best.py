@@ -88,6 +88,30 @@ def test_a_second_selection_can_still_fall_back_to_the_untrained_policy(two_runs
     assert action.shape == (6, *policy.model.action_space.shape) and np.all(action == 0.0)
 
 
+def test_candidates_with_the_same_bytes_are_scored_once(two_runs, tmp_path, monkeypatch):
+    """The final model is the last checkpoint and the best model an earlier candidate, byte for
+    byte: each distinct policy runs the validation episodes once, and its duplicates share its numbers."""
+    import raukf_gym.agents.train as train_mod
+    from raukf_gym.agents.select_best import select_run
+
+    run = tmp_path / "run"
+    shutil.copytree(two_runs / "tiny__0", run)
+    ckpts = sorted(d for d in os.listdir(run / "checkpoints") if d.startswith("step_"))
+    assert open(run / "model.zip", "rb").read() == open(run / "checkpoints" / ckpts[-1] / "model.zip", "rb").read()
+    calls = []
+    real = train_mod.validation_rmse
+    monkeypatch.setattr(train_mod, "validation_rmse", lambda *a, **k: calls.append(a[2]) or real(*a, **k))
+    on_disk = [(run / "checkpoints" / c / "model.zip", run / "checkpoints" / c / "vecnormalize.pkl") for c in ckpts]
+    on_disk += [(run / "model.zip", run / "vecnormalize.pkl"), (run / "best_model.zip", run / "best_vecnormalize.pkl")]
+    distinct = {(m.read_bytes(), v.read_bytes()) for m, v in on_disk}  # before select replaces the best model
+    assert len(distinct) < len(on_disk)
+    select_run(str(run), 2, None, None, "test")
+    assert len(calls) == 1 + 1 + len(distinct)  # the action-0 reference, the untrained policy, each distinct saved policy
+    rows = {r["candidate"]: r for r in csv.DictReader(open(run / "selection.csv"))}
+    last = rows[f"step_{int(ckpts[-1].split('_')[1])}"]
+    assert {k: v for k, v in rows["final"].items() if k != "candidate"} == {k: v for k, v in last.items() if k != "candidate"}
+
+
 def test_select_refuses_bad_input_in_one_line(two_runs, tmp_path, capsys):
     for argv, msg in (
         ([str(tmp_path / "nothing")], "not a training run"),

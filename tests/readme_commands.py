@@ -1,0 +1,83 @@
+"""The README's commands and snippets, and the tiny budget each runs on in the README tests
+(``test_readme.py``: the ``raukf-gym`` commands, which build on one another in one working
+directory; ``test_readme_scripts.py``: the benchmark scripts and Python snippets). Two files, so
+that ``pytest -n 2 --dist loadfile`` runs them on both cores."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+
+from tiny import TINY_BENCHMARK, tiny_suite_file
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+README = os.path.join(REPO, "README.md")
+
+
+def tiny_args(words: list[str], env_cfg: str) -> list[str]:
+    """The tiny-budget flags for a README command (its words after ``raukf-gym`` or the script)."""
+    cmd = words[0]
+    if cmd == "benchmark":
+        return ["--seeds", "1", *TINY_BENCHMARK]
+    if cmd in ("simulate", "check-config"):
+        return []
+    if cmd == "train":
+        if "--resume" in words:
+            return ["--set", "total_timesteps=384"]
+        tiny = [f"env_config={env_cfg}", f"eval_suite={tiny_suite_file(env_cfg)}", "n_envs=4", "total_timesteps=256",
+                "eval_every_steps=128", "eval_seeds=2", "checkpoint_every_steps=128",
+                "algo_kwargs={n_steps: 32, batch_size: 64, n_epochs: 2}"]  # fmt: skip
+        return [a for t in tiny for a in ("--set", t)]
+    if cmd == "tune":
+        return [] if "--resume" in words else ["--set", f"env_config={env_cfg}", "--set", "n_trials=4", "--set", "episodes=2"]
+    if cmd in ("evaluate", "select"):
+        return ["--seeds", "1"]
+    scripts = {
+        "benchmarks/perf_filter.py": ["--quick", "--filterpy-steps", "20"],
+        "benchmarks/perf_env.py": ["--seconds", "0.2"],
+        "benchmarks/sensitivity.py": ["--seeds", "1"],
+        "benchmarks/gyro_step_tradeoff.py": ["--seeds", "1"],
+        "benchmarks/soak.py": ["--quick"],
+        "benchmarks/scaling.py": ["--quick"],
+        "benchmarks/detector_sweep.py": ["--quick"],
+        "benchmarks/q_ceiling.py": ["--quick"],
+        "benchmarks/detection_bound.py": ["--quick"],
+        "benchmarks/simd_prototype.py": ["--quick"],
+        "benchmarks/suite_headroom.py": ["--quick"],
+    }
+    if cmd in scripts:
+        return scripts[cmd]
+    raise AssertionError(f"README command {' '.join(words)!r} has no tiny budget in tests/readme_commands.py")
+
+
+def readme_blocks(lang: str) -> list[str]:
+    text = open(README).read()
+    return re.findall(rf"```{lang}\n(.*?)```", text, flags=re.S)
+
+
+def readme_commands() -> list[str]:
+    """Every command line of the README's bash blocks, continuations joined, comments dropped."""
+    cmds = []
+    for block in readme_blocks("bash"):
+        for line in block.replace("\\\n", " ").splitlines():
+            line = line.split(" #")[0].strip()
+            if line.startswith("#") or not line:
+                continue
+            cmds += [c.strip() for c in line.split("&&")]
+    return cmds
+
+
+#: set-up commands that other tests cover: CI runs the test command itself, tests/test_wheel.py installs
+COVERED_ELSEWHERE = ("python -m pip install", "python -m pytest")
+
+
+def is_script(cmd: str) -> bool:
+    """A README command that runs one of the benchmark scripts (``test_readme_scripts.py``)."""
+    return cmd.startswith("python benchmarks/")
+
+
+def copy_of_results(directory) -> None:
+    """A README test's working directory: a copy of ``results/`` (the README's commands read shipped
+    models from there) and no ``configs/`` (the shipped configs must be found from anywhere)."""
+    shutil.copytree(os.path.join(REPO, "results"), os.path.join(directory, "results"))
