@@ -393,7 +393,9 @@ def _finish_ratio_axes(fig, ax, series) -> None:
     ax.set_ylabel("RMSE ratio to the action-0 policy")
     ax.grid(alpha=0.3, which="major")
     ax.grid(alpha=0.12, which="minor")
-    fig.legend(loc="outside upper center", ncol=3, fontsize=8, frameon=False)  # above the axes: the curves fill the whole panel
+    longest = max(len(label) for label in ax.get_legend_handles_labels()[1])
+    ncol = 3 if longest <= 32 else 2  # three columns of longer labels are wider than the figure
+    fig.legend(loc="outside upper center", ncol=ncol, fontsize=8, frameon=False)  # above the axes: the curves fill the whole panel
 
 
 def seed_learning_curves(run_dirs: Sequence[str], png_path: str) -> str | None:
