@@ -48,10 +48,10 @@ def test_scenario_seed_stride_gives_each_scenario_its_own_draws():
 
     test = load_suite(os.path.join(REPO, "configs", "scenarios", "test.yaml"))
     names = [s.name for s in test.scenarios]
-    assert test.scenario_seeds(names[0]) == list(range(3_500_000, 3_500_010))
-    assert test.scenario_seeds(names[2], 3) == [3_502_000, 3_502_001, 3_502_002]  # scenario k: base + 1000 k + i
+    assert test.scenario_seeds(names[0]) == list(range(4_000_000, 4_000_010))
+    assert test.scenario_seeds(names[2], 3) == [4_002_000, 4_002_001, 4_002_002]  # scenario k: base + 1000 k + i
     shared = dataclasses.replace(test, scenario_seed_stride=0)
-    assert shared.scenario_seeds(names[0]) == shared.scenario_seeds(names[-1]) == list(range(3_500_000, 3_500_010))
+    assert shared.scenario_seeds(names[0]) == shared.scenario_seeds(names[-1]) == list(range(4_000_000, 4_000_010))
     with pytest.raises(ConfigError, match="at most 1000"):
         test.scenario_seeds(names[0], 1001)
     with pytest.raises(ConfigError, match="seeds = 1001"):

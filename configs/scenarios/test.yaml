@@ -5,11 +5,13 @@
 # Earlier suites informed development (results/README.md): base_seed 1000000 (fewer scenarios),
 # 2000000, whose RAUKF-v1 campaign showed the R-mismatch loss the Q ceiling of RAUKF-v2 answers,
 # 2500000, run on the first RAUKF-v2 policies (606 k steps), after which the runs were trained again,
-# and 3000000 (shared draws), run once on the 1 M-step runs; since then each scenario draws its own seeds.
+# 3000000 (shared draws), run once on the 1 M-step runs; since then each scenario draws its own seeds:
+# 3500000, run on the ppo_main picks and then on the ppo_q_hold picks, whose per-scenario losses were
+# seen before the action cost (runs/ppo_q_cost) was tried.
 env_config: configs/scenarios/train.yaml   # action ranges, decision interval and filter of training
 seeds: 10
-base_seed: 3500000                          # fresh: never used before the final evaluation with independent draws
-scenario_seed_stride: 1000                  # scenario k: seeds 3500000 + 1000 k + i (independent draws per scenario)
+base_seed: 4000000                          # fresh: never used before the final evaluation of runs/ppo_q_cost
+scenario_seed_stride: 1000                  # scenario k: seeds 4000000 + 1000 k + i (independent draws per scenario)
 scenarios:
   - name: paper_nominal
     duration_s: 40000.0

@@ -156,6 +156,9 @@ class RewardConfig:
         doc="reward of a step on which the filter diverges (episode_gain, rmse_gain: -clip for that interval and every scored interval left instead)",
     )
     nees_weight: float = param(0.0, lo=0.0, hi=100.0, doc="weight of -|log10(NEES / 3)|")
+    # a pull towards action 0 (the settings the policy is centred on): a deviation has to pay for
+    # itself on the training distribution, which limits what it costs on scenarios outside it
+    action_cost: float = param(0.0, lo=0.0, hi=100.0, doc="weight of -mean(a^2) per decision, a the action in [-1, 1] after clipping (0: off)")
     mag_bias_weight: float = param(0.0, lo=0.0, hi=100.0, doc="weight of -log10(1 + RMS magnetometer-bias error / 10 nT)")
 
     @property

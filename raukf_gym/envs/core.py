@@ -274,6 +274,8 @@ class EnvCore:
             for i in range(self.n):
                 self.records[i].append(out.rec[i, : int(out.steps[i])].copy())
         obs, reward = self._post(out.stats, True)
+        if self.cfg.reward.action_cost > 0.0:
+            reward -= self.cfg.reward.action_cost * np.mean(np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0) ** 2, axis=1)
         terminated = self.bf.diverged[: self.n].copy()
         truncated = ~terminated & ((self.env_step >= self.max_steps) | (self.bf.step[: self.n] >= self.n_samples))
         k = np.minimum(self.env_step, self.max_steps) - 1

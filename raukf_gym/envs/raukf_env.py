@@ -115,7 +115,8 @@ class RAUKFEnv(gym.Env):
     - ``log_error``: ``r = clip(-mean_k log10 e_k, -5, 5)``.
 
     Optional terms: ``- nees_weight |log10(mean NEES / 3)|`` and
-    ``- mag_bias_weight log10(1 + RMS |b_m error| / 10 nT)``, each capped at 6.
+    ``- mag_bias_weight log10(1 + RMS |b_m error| / 10 nT)``, each capped at 6, and
+    ``- action_cost mean(a^2)`` (the clipped action, so at most ``action_cost``).
     A step on which the filter diverges returns ``divergence_penalty`` (-20). Every reward is
     finite and bounded.
 

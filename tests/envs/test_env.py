@@ -589,6 +589,38 @@ def test_train_best_constant_q_hold_yaml_differs_only_in_holding_the_q_ceiling_a
     assert dataclasses.replace(cfg, action=base.action) == base
 
 
+def test_action_cost_subtracts_its_weight_times_the_mean_squared_clipped_action():
+    """The same episode with and without action_cost: the filter runs the same (identical infos),
+    and every reward drops by exactly action_cost * mean(clip(a)^2); action 0 pays nothing."""
+    kw = dict(episode_duration_s=1000.0, decision_interval_s=100.0, startup_hold_s=200.0)
+    plain, costly = RAUKFEnv(**kw), RAUKFEnv(**kw, reward={"action_cost": 0.5})
+    plain.reset(seed=4)
+    costly.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for k in range(10):
+        a = np.zeros(N_ACT, np.float32) if k == 0 else rng.uniform(-1.5, 1.5, N_ACT).astype(np.float32)  # beyond [-1, 1]: clipped
+        _, r0, *_, info0 = plain.step(a)
+        _, r1, *_, info1 = costly.step(a)
+        assert info1["attitude_error_deg"] == info0["attitude_error_deg"]
+        assert r1 == pytest.approx(r0 - 0.5 * np.mean(np.clip(a.astype(np.float64), -1, 1) ** 2), abs=1e-12)
+        assert (r1 == r0) == (k == 0)
+    with pytest.raises(ConfigError, match="action_cost"):
+        RAUKFEnv(reward={"action_cost": -1.0})
+
+
+def test_train_best_constant_q_hold_cost_yaml_differs_only_in_the_action_cost():
+    import dataclasses
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+
+    root = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "scenarios")
+    cfg = env_config_from(os.path.join(root, "train_best_constant_q_hold_cost.yaml"))
+    base = env_config_from(os.path.join(root, "train_best_constant_q_hold.yaml"))
+    assert cfg.reward.action_cost == 0.5
+    assert dataclasses.replace(cfg, reward=dataclasses.replace(cfg.reward, action_cost=0.0)) == base
+
+
 def test_action_zero_reference_is_the_constant_policy_at_the_centres():
     """With reference action_zero, action 0 earns exactly 0 and runs what a ConstantPolicy at the
     centres runs on the paper-centred env (the reference filter is that policy's filter)."""
