@@ -7,10 +7,11 @@ every run in it). Training picks its best model with ``eval_seeds`` validation e
 scenario (3 by default, to keep training fast); this scores every candidate of the run on
 ``--seeds`` of them (default 10), with the same rule (:func:`raukf_gym.agents.train.selection_score`
 against the run's action-0 policy): each verified checkpoint in ``checkpoints/``, the final model,
-the current best model (each distinct policy scored once: candidates with the same bytes, such as
-the final model and the last checkpoint, share one row's numbers) and, with the zero-action warm start, the untrained policy (a candidate's
+the current best model and, with the zero-action warm start, the untrained policy (a candidate's
 model with its action head zeroed, as training starts it: action 0 everywhere, score 1), so a
 second selection can still fall back to it after the first replaced the untrained best model.
+Each distinct policy is scored once: candidates with the same bytes (the final model and the
+last checkpoint) share one row's numbers.
 The run's ``best_model.zip``, ``best_vecnormalize.pkl`` and ``best.json`` become the winner (the
 winner's verified files copied byte for byte, the untrained policy's model bytes rebuilt; each
 file atomically, the manifest updated last), and
