@@ -66,3 +66,17 @@ def trained_run(tmp_path_factory, tiny_env_config):
 
     assert cli_main(["train", *as_set(train_args(tiny_env_config)), "--out", run, "--quiet"]) == 0
     return run
+
+
+@pytest.fixture(scope="module")
+def readme_workdir(tmp_path_factory):
+    """A README test module's working directory: a copy of ``results/`` (the README's commands read
+    shipped models from there) and no ``configs/`` (the shipped configs must be found from anywhere).
+    One per module, so the two README test files never share it."""
+    import shutil
+
+    from readme_commands import REPO
+
+    d = tmp_path_factory.mktemp("readme")
+    shutil.copytree(os.path.join(REPO, "results"), d / "results")
+    return d

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 
 from tiny import TINY_BENCHMARK, tiny_suite_file
 
@@ -75,9 +74,3 @@ COVERED_ELSEWHERE = ("python -m pip install", "python -m pytest")
 def is_script(cmd: str) -> bool:
     """A README command that runs one of the benchmark scripts (``test_readme_scripts.py``)."""
     return cmd.startswith("python benchmarks/")
-
-
-def copy_of_results(directory) -> None:
-    """A README test's working directory: a copy of ``results/`` (the README's commands read shipped
-    models from there) and no ``configs/`` (the shipped configs must be found from anywhere)."""
-    shutil.copytree(os.path.join(REPO, "results"), os.path.join(directory, "results"))

@@ -11,7 +11,7 @@ import os
 import shlex
 
 import pytest
-from readme_commands import COVERED_ELSEWHERE, copy_of_results, is_script, readme_commands, tiny_args
+from readme_commands import COVERED_ELSEWHERE, is_script, readme_commands, tiny_args
 
 
 def test_the_readme_shows_the_commands_this_file_runs():
@@ -20,29 +20,22 @@ def test_the_readme_shows_the_commands_this_file_runs():
     assert any(c.startswith("python -m pytest") for c in cmds)
 
 
-@pytest.fixture(scope="module")
-def workdir(tmp_path_factory):
-    d = tmp_path_factory.mktemp("readme")
-    copy_of_results(d)
-    return d
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("cmd", [c for c in readme_commands() if not c.startswith(COVERED_ELSEWHERE) and not is_script(c)])
-def test_readme_command_runs(cmd, workdir, tiny_env_config, monkeypatch):
+def test_readme_command_runs(cmd, readme_workdir, tiny_env_config, monkeypatch):
     from raukf_gym.cli import main
 
     words = shlex.split(cmd)
-    monkeypatch.chdir(workdir)
+    monkeypatch.chdir(readme_workdir)
     if words[0] != "raukf-gym":
         raise AssertionError(f"README command {cmd!r}: tests/test_readme.py does not know how to run it")
-    before = set(os.listdir(workdir / "runs")) if (workdir / "runs").exists() else set()
+    before = set(os.listdir(readme_workdir / "runs")) if (readme_workdir / "runs").exists() else set()
     extra = tiny_args(words[1:], tiny_env_config)
     assert main([*words[1:], *extra]) == 0, cmd
     out = next((words[i + 1] for i, w in enumerate(words) if w == "--out"), None)
     if words[1] in ("benchmark", "train", "tune", "evaluate") and "--resume" not in words:
         if out is None:  # the default: a new runs/<job>__<time> under the working directory
-            new = set(os.listdir(workdir / "runs")) - before
+            new = set(os.listdir(readme_workdir / "runs")) - before
             assert len(new) == 1, new
         else:
-            assert os.listdir(workdir / out), out
+            assert os.listdir(readme_workdir / out), out

@@ -10,21 +10,14 @@ import subprocess
 import sys
 
 import pytest
-from readme_commands import REPO, copy_of_results, is_script, readme_blocks, readme_commands, tiny_args
-
-
-@pytest.fixture(scope="module")
-def workdir(tmp_path_factory):
-    d = tmp_path_factory.mktemp("readme_scripts")
-    copy_of_results(d)
-    return d
+from readme_commands import REPO, is_script, readme_blocks, readme_commands, tiny_args
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("cmd", [c for c in readme_commands() if is_script(c)])
-def test_readme_script_runs(cmd, workdir, tiny_env_config):
+def test_readme_script_runs(cmd, readme_workdir, tiny_env_config):
     words = shlex.split(cmd)
-    out = workdir / (os.path.basename(words[1]) + ".md")
+    out = readme_workdir / (os.path.basename(words[1]) + ".md")
     # the scripts' own default output is the repository's results/: a test writes elsewhere
     r = subprocess.run([sys.executable, os.path.join(REPO, words[1]), *words[2:], *tiny_args(words[1:], tiny_env_config), "--out", str(out)],
                        capture_output=True, text=True, timeout=600)  # fmt: skip
@@ -34,7 +27,7 @@ def test_readme_script_runs(cmd, workdir, tiny_env_config):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("i", range(len(readme_blocks("python"))))
-def test_readme_python_snippet_runs(i, workdir):
+def test_readme_python_snippet_runs(i, readme_workdir):
     code = readme_blocks("python")[i]
-    r = subprocess.run([sys.executable, "-c", code], cwd=workdir, capture_output=True, text=True, timeout=600)
+    r = subprocess.run([sys.executable, "-c", code], cwd=readme_workdir, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
