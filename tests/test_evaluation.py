@@ -20,21 +20,25 @@ REPO = os.path.join(os.path.dirname(__file__), "..")
 def test_validation_and_test_suites_share_scenarios_and_no_seed():
     val = load_suite(os.path.join(REPO, "configs", "scenarios", "validation.yaml"))
     test = load_suite(os.path.join(REPO, "configs", "scenarios", "test.yaml"))
-    assert val.scenarios == test.scenarios and val.env_config == test.env_config
+    holdout = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout.yaml"))
+    assert val.scenarios == test.scenarios == holdout.scenarios and val.env_config == test.env_config == holdout.env_config
     kinds = {k for s in test.scenarios if s.randomize is not None for k in s.randomize.faults.kinds if s.randomize.faults.probability > 0}
     assert {"gyro_bias_step", "gyro_bias_ramp", "mag_scale"} <= kinds  # issue 11: trained-size process and scale faults
     assert any(s.randomize is not None and s.randomize.mag_sigma_nT[0] >= 600.0 for s in test.scenarios)  # an R mismatch
     ranges = {
-        "validation": val.all_seeds(),
+        "validation as select --seeds 50 uses it": val.all_seeds(50),
+        "validation holdout": holdout.all_seeds(),
         "test": test.all_seeds(),
         "test before issue 11": range(1_000_000, 1_000_010),
         "test of RAUKF-v1 (issue 11)": range(2_000_000, 2_000_010),
         "test of the 606 k RAUKF-v2 runs": range(2_500_000, 2_500_010),
         "test of the 1 M RAUKF-v2 runs, shared draws": range(3_000_000, 3_000_010),
+        "test of the ppo_main and ppo_q_hold picks": {3_500_000 + 1000 * k + i for k in range(len(test.scenarios)) for i in range(10)},
         "tuning": range(800_000, 800_048),
         "training env streams": range(0, 1000),
     }
     assert len(val.all_seeds()) == len(test.all_seeds()) == len(test.scenarios) * test.seeds  # independent draws per scenario
+    assert len(holdout.all_seeds()) == len(holdout.scenarios) * 50
     names = list(ranges)
     for i, a in enumerate(names):
         for b in names[i + 1 :]:

@@ -1,0 +1,53 @@
+"""Every shipped config file passes the validation its command applies, and configs/README.md lists it."""
+
+from __future__ import annotations
+
+import glob
+import os
+
+import pytest
+
+from raukf_gym.config import load_config, read_yaml
+from raukf_gym.envs.config import env_config_from
+from raukf_gym.evaluation import load_suite
+from raukf_gym.paths import CONFIG_DIR, resolve_input
+
+SHIPPED = sorted(os.path.relpath(p, CONFIG_DIR) for p in glob.glob(os.path.join(CONFIG_DIR, "**", "*.yaml"), recursive=True))
+
+
+def test_the_shipped_configs_are_found():
+    assert "paper.yaml" in SHIPPED and "scenarios/test.yaml" in SHIPPED and "agents/ppo_q_cost.yaml" in SHIPPED
+
+
+@pytest.mark.parametrize("rel", SHIPPED)
+def test_shipped_config_validates(rel):
+    path = os.path.join(CONFIG_DIR, rel)
+    data = read_yaml(path)
+    if rel == "paper.yaml":
+        load_config(path)
+    elif rel.startswith("scenarios/") and "scenarios" in data:  # a suite (raukf-gym evaluate --suite)
+        suite = load_suite(path)
+        env_config_from(resolve_input(suite.env_config))
+    elif rel.startswith("scenarios/"):  # an EnvConfig (training env)
+        env_config_from(path)
+    elif rel == "agents/tune.yaml":
+        from raukf_gym.agents.tune import Args
+
+        args = Args(**data)
+        args.check()
+        env_config_from(resolve_input(args.env_config))
+    else:
+        from raukf_gym.agents.common import load_args
+        from raukf_gym.agents.train import Args
+
+        args = load_args(Args, path, [])
+        env_config_from(resolve_input(args.env_config))
+        load_suite(resolve_input(args.eval_suite))
+
+
+def test_configs_readme_lists_every_shipped_config():
+    text = open(os.path.join(CONFIG_DIR, "README.md")).read() if os.path.exists(os.path.join(CONFIG_DIR, "README.md")) else None
+    if text is None:
+        pytest.skip("configs/README.md is not installed with the wheel")
+    missing = [rel for rel in SHIPPED if f"`{rel}`" not in text]
+    assert not missing, f"configs/README.md does not list {missing}"
