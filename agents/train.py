@@ -40,7 +40,7 @@ from raukf_gym.validation import ConfigError
 
 RUN_FILES = (
     "model.zip", "vecnormalize.pkl", "best_model.zip", "best_vecnormalize.pkl", "best.json", "manifest.json",
-    "config.yaml", "run.json", "metrics.csv", "learning_curve.png", "COMMAND.txt",
+    "config.yaml", "run.json", "metrics.csv", "learning_curve.png", "COMMAND.txt", "selection.csv",
 )  # fmt: skip
 RUN_DIRS = ("checkpoints", "tb")
 WARM_STARTS = ("zero_action", "none")
@@ -317,13 +317,19 @@ def prepare_run_dir(args: Args, out: str | None, resume: str | None, force: bool
         return run_dir
     run_dir = check_out_dir(out or default_out(args.name, args.seed), force=force)
     if force:
-        for name in RUN_FILES:
-            p = os.path.join(run_dir, name)
-            if os.path.isfile(p):
-                os.unlink(p)
-        for name in RUN_DIRS:
-            shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
+        clear_run_files(run_dir)
     return run_dir
+
+
+def clear_run_files(run_dir: str) -> None:
+    """Remove an old run's files (``--force``): a new run appends nothing to the old one's
+    ``metrics.csv`` and never inherits its checkpoints, best model or selection."""
+    for name in RUN_FILES:
+        p = os.path.join(run_dir, name)
+        if os.path.isfile(p):
+            os.unlink(p)
+    for name in RUN_DIRS:
+        shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
 
 
 def record_session(run_dir: str, meta: dict) -> None:
@@ -465,6 +471,8 @@ def train_seeds(args: Args, seeds: list[int], out: str | None, force: bool, comm
     jobs = []
     for sd in seeds:
         run_dir = check_out_dir(os.path.join(parent, f"{args.name}__{sd}"), force=force)
+        if force:
+            clear_run_files(run_dir)
         a = dataclasses.replace(args, seed=sd, progress_bar=False)
         jobs.append(Job(f"seed {sd}", "raukf_gym.agents.train:train_job", {"args": dataclasses.asdict(a), "run_dir": run_dir, "command": command, "verbose": verbose}))
 

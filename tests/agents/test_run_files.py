@@ -92,6 +92,22 @@ def test_force_starts_clean(run_copy, tiny_env_config):
     assert open(os.path.join(run_copy, "notes.txt")).read() == "mine"  # only the run's own files are removed
 
 
+def test_force_with_several_seeds_starts_each_seed_clean(trained_run, tmp_path, tiny_env_config):
+    """train --seeds ... --force once appended to the old seed's metrics.csv and kept its best model."""
+    seed_dir = tmp_path / "campaign" / "tiny__0"
+    shutil.copytree(trained_run, seed_dir)
+    with open(seed_dir / "metrics.csv", "a") as fh:
+        fh.write("999999,0,0,0,0,0,old,0\n")
+    (seed_dir / "selection.csv").write_text("old selection\n")
+    args = train_args(tiny_env_config, total_timesteps=128, checkpoint_every_steps=64)
+    argv = ["train", *as_set(args), "--seeds", "0", "--workers", "1", "--out", str(tmp_path / "campaign"), "--force", "--quiet"]
+    assert cli_main(argv) == 0
+    assert "999999" not in (seed_dir / "metrics.csv").read_text()
+    assert not (seed_dir / "selection.csv").exists()  # the old run's selection does not describe the new one
+    assert max(s for s, _ in checkpoint_dirs(str(seed_dir / "checkpoints"))) <= 192
+    assert len(json.load(open(seed_dir / "run.json"))["sessions"]) == 1
+
+
 def test_default_run_directory_is_new_and_under_the_working_directory(tiny_env_config, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     args = as_set(train_args(tiny_env_config, total_timesteps=64, eval_every_steps=64, checkpoint_every_steps=64))
