@@ -6,7 +6,7 @@ algo: ppo
 env_config: configs/scenarios/train_best_constant_q_hold_cost_2.yaml
 n_envs: 64
 total_timesteps: 1000000      # env steps of 100 s (decision intervals): 9-10 min per run here with two runs side by side (see results/README.md)
-max_minutes: 30.0             # a safety stop: the step budget ends it first on this machine
+max_minutes: 30.0             # a safety stop; results/runs/ppo_q_cost_2 ran with --set max_minutes=60 on a machine 2.2x slower than usual (29 min per seed)
 seed: 0
 algo_kwargs:
   learning_rate: 0.0001
