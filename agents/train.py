@@ -316,20 +316,14 @@ def prepare_run_dir(args: Args, out: str | None, resume: str | None, force: bool
             raise ConfigError(f"--resume {resume}: not a run directory (no config.yaml)")
         return run_dir
     run_dir = check_out_dir(out or default_out(args.name, args.seed), force=force)
-    if force:
-        clear_run_files(run_dir)
+    if force:  # the new run appends nothing to the old metrics.csv, inherits no checkpoint, best model or selection
+        for name in RUN_FILES:
+            p = os.path.join(run_dir, name)
+            if os.path.isfile(p):
+                os.unlink(p)
+        for name in RUN_DIRS:
+            shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
     return run_dir
-
-
-def clear_run_files(run_dir: str) -> None:
-    """Remove an old run's files (``--force``): a new run appends nothing to the old one's
-    ``metrics.csv`` and never inherits its checkpoints, best model or selection."""
-    for name in RUN_FILES:
-        p = os.path.join(run_dir, name)
-        if os.path.isfile(p):
-            os.unlink(p)
-    for name in RUN_DIRS:
-        shutil.rmtree(os.path.join(run_dir, name), ignore_errors=True)
 
 
 def record_session(run_dir: str, meta: dict) -> None:
@@ -470,9 +464,7 @@ def train_seeds(args: Args, seeds: list[int], out: str | None, force: bool, comm
     parent = check_out_dir(out or default_out(args.name), force=force)
     jobs = []
     for sd in seeds:
-        run_dir = check_out_dir(os.path.join(parent, f"{args.name}__{sd}"), force=force)
-        if force:
-            clear_run_files(run_dir)
+        run_dir = prepare_run_dir(args, os.path.join(parent, f"{args.name}__{sd}"), None, force)
         a = dataclasses.replace(args, seed=sd, progress_bar=False)
         jobs.append(Job(f"seed {sd}", "raukf_gym.agents.train:train_job", {"args": dataclasses.asdict(a), "run_dir": run_dir, "command": command, "verbose": verbose}))
 

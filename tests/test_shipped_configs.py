@@ -46,8 +46,9 @@ def test_shipped_config_validates(rel):
 
 
 def test_configs_readme_lists_every_shipped_config():
-    text = open(os.path.join(CONFIG_DIR, "README.md")).read() if os.path.exists(os.path.join(CONFIG_DIR, "README.md")) else None
-    if text is None:
+    readme = os.path.join(CONFIG_DIR, "README.md")
+    if not os.path.exists(readme):
         pytest.skip("configs/README.md is not installed with the wheel")
+    text = open(readme).read()
     missing = [rel for rel in SHIPPED if f"`{rel}`" not in text]
     assert not missing, f"configs/README.md does not list {missing}"

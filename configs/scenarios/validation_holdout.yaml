@@ -1,7 +1,7 @@
 # The validation suite (validation.yaml) on seeds that checkpoint selection never sees: the same
 # scenarios, scenario k on seeds 1500500 + 1000 k + i, 50 per scenario, where `raukf-gym select
-# --seeds 50` scores candidates on 1500000 + 1000 k + i, i < 50. A pick is the best of up to six
-# candidates on those seeds, so its selection scores are biased low; this campaign measures the
+# --seeds 50` scores candidates on 1500000 + 1000 k + i, i < 50. A pick is the best of the seven
+# to nine candidates scored there (selection.csv), so its selection scores are biased low; this campaign measures the
 # picks without that bias, and it decides between training configurations (results/README.md).
 # Part of the validation suite: never the test suite, whose seeds (test.yaml) it does not share.
 env_config: configs/scenarios/train.yaml
