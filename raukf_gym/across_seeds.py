@@ -14,7 +14,9 @@ estimators in :mod:`raukf_gym.aggregate`):
   share of (learned run, baseline run) pairs where the learned run has the lower scenario RMSE,
   averaged over scenarios) with its bootstrap CI;
 - per scenario, the IQM over runs of the scenario's mean RMSE and fault-window maximum with CIs;
-- the issue-11 targets.
+- the issue-11 targets; the per-scenario one names its worst scenario with a paired bootstrap CI
+  over that scenario's episodes (:func:`bootstrap_ratios`), so a verdict within the episode noise
+  reads as one.
 
 The paired tables of :mod:`raukf_gym.evaluation` use :func:`collapse_runs`: a multi-run policy's
 value on an episode is its mean over training runs, so pairs stay one per (scenario, seed).
@@ -132,6 +134,25 @@ def across_seeds(rows: Sequence[dict], reps: int = 2000, seed: int = 0) -> dict:
     return out
 
 
+def bootstrap_ratios(learned: np.ndarray, baseline: np.ndarray, size: int, reps: int, rng: np.random.Generator) -> np.ndarray:
+    """Paired bootstrap of a ratio of means: ``reps`` draws of ``size`` episode indices (with
+    replacement, the same for both policies), each giving mean(learned) / mean(baseline) over
+    the drawn episodes. ``learned``, ``baseline``: shape (episodes,) or (episodes, k) for k
+    metrics at once; returns (reps,) or (reps, k)."""
+    idx = rng.integers(0, len(baseline), (reps, size))
+    return learned[idx].mean(axis=1) / baseline[idx].mean(axis=1)
+
+
+def _episode_ci(flat: Sequence[dict], learned: str, baseline: str, scenario: str, metric: str, reps: int = 2000) -> tuple[int, float, float]:
+    """(episodes, 2.5 %, 97.5 %) of the paired bootstrap of learned / baseline on one scenario."""
+    by = {(r["policy"], r["seed"]): float(r[metric]) for r in flat if r["scenario"] == scenario and r["policy"] in (learned, baseline)}
+    seeds = sorted(s for p, s in by if p == baseline and (learned, s) in by)
+    a = np.array([by[(learned, s)] for s in seeds])
+    b = np.array([by[(baseline, s)] for s in seeds])
+    lo, hi = np.percentile(bootstrap_ratios(a, b, len(seeds), reps, np.random.default_rng(0)), [2.5, 97.5])
+    return len(seeds), float(lo), float(hi)
+
+
 def targets(rows: Sequence[dict], acr: dict, learned: str) -> list[dict]:
     """Issue 11's targets for ``learned`` (IQM over its training runs; paired tests on the
     run-averaged episodes of :func:`collapse_runs`)."""
@@ -165,11 +186,14 @@ def targets(rows: Sequence[dict], acr: dict, learned: str) -> list[dict]:
             if "fault_max_iqm" in e:
                 worst.append((e["fault_max_iqm"] / b["fault_max_iqm"], sc, "fault-window max"))
         r, sc, m = max(worst)
+        n, lo, hi = _episode_ci(flat, learned, "best_constant", sc, "attitude_rmse_deg" if m == "RMSE" else "fault_window_max_deg")
+        over = sorted({s for x, s, _ in worst if x > 1.05})
         out.append(
             {
                 "target": "no scenario more than 5 % worse than best_constant (IQM; RMSE and fault-window max)",
                 "passed": bool(r <= 1.05),
-                "measured": f"worst: {sc} {m} ratio {r:.3f}",
+                "measured": f"worst: {sc} {m} ratio {r:.3f} (ratio of its episode means, paired bootstrap 95 % CI over {n} episodes: {lo:.3f}-{hi:.3f}); "
+                f"{len(over)} of {len(L['per_scenario'])} scenarios above 1.05",
             }
         )
     if "paper" in pol:

@@ -197,6 +197,79 @@ class LearnedPolicy:
         return self.model.predict(self.normalize(np.asarray(observation, dtype=np.float32)), state=state, episode_start=episode_start, deterministic=deterministic)
 
 
+class FallbackPolicy:
+    """A learned policy that hands control back to action 0 (the setting it was trained around,
+    e.g. the best constant) on every interval where the filter's own innovations say it is lost:
+    the observation's slow mean NIS (``nis_mean_slow``: log10(mean NIS / 3) low-passed with a
+    1000-s time constant) at or above ``log10(nis_ratio)``. The rule reads only the observation,
+    never truth. It is the baseline fallback of safe policy improvement (Laroche et al., ICML 2019)
+    applied to a filter that has been far from the truth for a long time, where the learner's
+    settings are the least trusted. Written ``model:RUN_DIR[@best],fallback_nis=R``; tried on the
+    validation suite and not kept (results/README.md)."""
+
+    def __init__(self, learned: LearnedPolicy, nis_ratio: float):
+        from raukf_gym.envs.layout import O_NIS_SLOW
+
+        self.learned = learned
+        self.nis_ratio = float(nis_ratio)
+        self._obs_index = O_NIS_SLOW  # the newest frame's entry, also when frames are stacked
+        self._threshold = math.log10(self.nis_ratio)
+        self.variant = learned.variant
+        self.train_seed = learned.train_seed
+        self.name = f"{learned.name},fallback_nis={self.nis_ratio:g}"
+
+    def adapt_env(self, env_cfg: EnvConfig) -> EnvConfig:
+        return self.learned.adapt_env(env_cfg)
+
+    def check_spaces(self, env_cfg: EnvConfig, spec: str) -> None:
+        self.learned.check_spaces(env_cfg, spec)
+
+    def fallback_mask(self, observation) -> np.ndarray:
+        """Which rows of a batch of observations hand control to action 0."""
+        obs = np.atleast_2d(np.asarray(observation, dtype=np.float32))
+        return obs[:, self._obs_index] >= self._threshold
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        action, state = self.learned.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
+        action = np.array(action, dtype=np.float32, copy=True)
+        mask = self.fallback_mask(observation)
+        if action.ndim == 1:
+            return (np.zeros_like(action) if mask[0] else action), state
+        action[mask] = 0.0
+        return action, state
+
+
+#: options after a model spec's run directory: ``model:RUN_DIR[@best],fallback_nis=R``
+MODEL_OPTIONS = {"fallback_nis": (1.0, 1e6)}
+
+
+def split_model_spec(spec: str) -> tuple[str, str, dict[str, float]]:
+    """``model:RUN_DIR[@best][,fallback_nis=R]`` -> (run directory, ``""`` or ``"best"``, options).
+    The directory is returned as written; a malformed spec raises a one-line ConfigError."""
+    body, *opts = spec.split(":", 1)[1].split(",")
+    path, at, which = body.partition("@")
+    if not path:
+        raise ConfigError(f"policy {spec!r}: needs a run directory (model:RUN_DIR or model:RUN_DIR@best)")
+    if at and which != "best":
+        raise ConfigError(f"policy {spec!r}: @{which} is not allowed; use model:RUN_DIR (final model) or model:RUN_DIR@best")
+    options: dict[str, float] = {}
+    for part in opts:
+        k, eq, v = part.partition("=")
+        k = k.strip()
+        if not eq or k not in MODEL_OPTIONS:
+            lo, hi = MODEL_OPTIONS["fallback_nis"]
+            raise ConfigError(f"policy {spec!r}: {part.strip()!r} is not an option; allowed: fallback_nis=R ({lo:g} < R <= {hi:g})")
+        lo, hi = MODEL_OPTIONS[k]
+        try:
+            x = float(v)
+        except ValueError:
+            raise ConfigError(f"policy {spec!r}: {k} = {v.strip()!r} is not a number") from None
+        if not (lo < x <= hi):
+            raise ConfigError(f"policy {spec!r}: {k} = {v.strip()} is out of range: allowed {lo:g} < {k} <= {hi:g}")
+        options[k] = x
+    return path, which if at else "", options
+
+
 def _run_config(run_dir: str) -> dict:
     import yaml
 
@@ -237,7 +310,7 @@ def run_dirs_of(path: str) -> list[str]:
 
 POLICY_SPECS = (
     "paper, ukf, q_only, r_only, oracle, process_fault, random, "
-    "constant:gamma=G,chi2_threshold=T[,mu=M,pf_threshold=Z,pf_cap_deg_h=C,pf_refractory_s=S,q_max_ratio=R], best_constant[:FILE], model:RUN_DIR[@best]"
+    "constant:gamma=G,chi2_threshold=T[,mu=M,pf_threshold=Z,pf_cap_deg_h=C,pf_refractory_s=S,q_max_ratio=R], best_constant[:FILE], model:RUN_DIR[@best][,fallback_nis=R]"
 )
 
 
@@ -272,11 +345,7 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
     from raukf_gym.policies import REFERENCE_POLICIES, make_policy
 
     if spec.startswith("model:"):
-        path, at, which = spec.split(":", 1)[1].partition("@")
-        if not path:
-            raise ConfigError(f"policy {spec!r}: needs a run directory (model:RUN_DIR or model:RUN_DIR@best)")
-        if at and which != "best":
-            raise ConfigError(f"policy {spec!r}: @{which} is not allowed; use model:RUN_DIR (final model) or model:RUN_DIR@best")
+        path, which, options = split_model_spec(spec)
         if not os.path.isdir(resolve_input(path)):
             raise ConfigError(f"policy {spec!r}: model {path}: no such run directory")
         runs = run_dirs_of(resolve_input(path))
@@ -288,7 +357,7 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
             )
         pol = LearnedPolicy(runs[0], which=which or "final")
         pol.check_spaces(env_cfg, spec)
-        return pol
+        return FallbackPolicy(pol, options["fallback_nis"]) if "fallback_nis" in options else pol
     if spec == "best_constant" or spec.startswith("best_constant:"):
         path = spec.split(":", 1)[1] if ":" in spec else DEFAULT_BEST_CONSTANT
         try:
@@ -463,10 +532,11 @@ def expand_specs(specs: Sequence[str]) -> list[PolicyRun]:
     out = []
     for spec in specs:
         if spec.startswith("model:"):
-            path, at, which = spec[6:].partition("@")
-            runs = run_dirs_of(resolve_input(path)) if path else []
+            path, which, _ = split_model_spec(spec)
+            suffix = spec[6 + len(path) :]  # @best and the options, as written
+            runs = run_dirs_of(resolve_input(path))
             if len(runs) > 1:
-                out += [PolicyRun(f"model:{r}{at}{which}", labels[spec], _run_seed(r)) for r in runs]
+                out += [PolicyRun(f"model:{r}{suffix}", labels[spec], _run_seed(r)) for r in runs]
                 continue
         out.append(PolicyRun(spec, labels[spec]))
     return out

@@ -121,6 +121,7 @@ def test_targets_by_hand():
     assert not best["passed"] and "ratio 1.0" in best["measured"]  # equal IQM: not 0.85x
     worst = by_target["no scenario more than 5 % worse than best_constant (IQM; RMSE and fault-window max)"]
     assert not worst["passed"] and "worst: B" in worst["measured"]  # B: IQM 1.1767 vs 1.0 + jitter mean
+    assert "CI over 6 episodes" in worst["measured"] and worst["measured"].endswith("1 of 2 scenarios above 1.05")
     # a learned policy better everywhere passes all four
     good = [
         dict(r, attitude_rmse_deg=r["attitude_rmse_deg"] * 0.2, fault_window_max_deg=r["fault_window_max_deg"] * 0.2) if r["policy"] == "learned" else r for r in rows
@@ -173,3 +174,68 @@ def test_a_multi_seed_training_directory_is_one_policy(tmp_path, trained_run, ti
     md = (out / "summary.md").read_text()
     assert "## Across training seeds" in md and "## Probability of improvement" in md
     assert (out / "fig_probability_of_improvement.png").exists()
+
+
+def test_model_spec_options_by_hand():
+    from raukf_gym.evaluation import split_model_spec
+    from raukf_gym.validation import ConfigError
+
+    assert split_model_spec("model:runs/a") == ("runs/a", "", {})
+    assert split_model_spec("model:runs/a@best") == ("runs/a", "best", {})
+    assert split_model_spec("model:runs/a@best,fallback_nis=30") == ("runs/a", "best", {"fallback_nis": 30.0})
+    assert split_model_spec("model:runs/a,fallback_nis=1e6") == ("runs/a", "", {"fallback_nis": 1e6})
+    for bad, words in [
+        ("model:runs/a@best,fallback_nis=1", "out of range"),
+        ("model:runs/a@best,fallback_nis=inf", "out of range"),
+        ("model:runs/a@best,fallback_nis=nan", "out of range"),
+        ("model:runs/a@best,nis=3", "is not an option"),
+        ("model:runs/a@final,fallback_nis=3", "@final is not allowed"),
+        ("model:,fallback_nis=3", "needs a run directory"),
+    ]:
+        with pytest.raises(ConfigError, match=words):
+            split_model_spec(bad)
+
+
+class _Ones:
+    """A stand-in learned policy: action 1 in every entry, whatever it sees."""
+
+    variant, train_seed, name = "raukf", 7, "ones"
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.atleast_2d(observation)
+        return np.ones((obs.shape[0], 3), np.float32).squeeze(0) if np.ndim(observation) == 1 else np.ones((obs.shape[0], 3), np.float32), None
+
+
+def test_fallback_hands_control_to_action_zero_where_the_slow_nis_is_high():
+    from raukf_gym.envs.layout import N_OBS, O_NIS_SLOW
+    from raukf_gym.evaluation import FallbackPolicy
+
+    pol = FallbackPolicy(_Ones(), nis_ratio=100.0)  # fall back at log10(mean NIS / 3) >= 2
+    obs = np.zeros((4, N_OBS), np.float32)
+    obs[:, O_NIS_SLOW] = [0.0, 1.99, 2.0, 3.5]
+    action, _ = pol.predict(obs)
+    assert action.tolist() == [[1.0] * 3, [1.0] * 3, [0.0] * 3, [0.0] * 3]
+    single, _ = pol.predict(obs[3])
+    assert single.tolist() == [0.0] * 3
+    assert pol.predict(obs[0])[0].tolist() == [1.0] * 3
+    assert (pol.train_seed, pol.name) == (7, "ones,fallback_nis=100")
+
+
+def test_a_fallback_policy_is_evaluated_beside_its_model(tmp_path, trained_run, tiny_env_config):
+    """``model:DIR@best`` and ``model:DIR@best,fallback_nis=R`` are two policies of one campaign;
+    with R so large that the slow NIS never reaches it, the fallback changes nothing."""
+    from raukf_gym.cli import main as cli_main
+
+    suite = {"env_config": tiny_env_config, "seeds": 2, "base_seed": 1500000,
+             "scenarios": [{"name": "nominal", "duration_s": 1000.0, "randomize": {"faults": {"probability": 0.0}}, "nominal": True}]}  # fmt: skip
+    (tmp_path / "suite.yaml").write_text(yaml.safe_dump(suite))
+    out = tmp_path / "eval"
+    specs = ["paper", f"model:{trained_run}@best", f"model:{trained_run}@best,fallback_nis=1e6"]
+    assert cli_main(["evaluate", "--suite", str(tmp_path / "suite.yaml"), "--policies", *specs, "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    rows = list(csv.DictReader(open(out / "runs.csv")))
+    by = {}
+    for r in rows:
+        by.setdefault(r["policy"], []).append(float(r["attitude_rmse_deg"]))
+    plain, gated = "learned:tiny@best", "learned:tiny@best,fallback_nis=1e6"
+    assert sorted(by) == sorted(["paper", plain, gated])
+    assert by[gated] == by[plain]

@@ -1,0 +1,130 @@
+"""Can ten test seeds per scenario tell a 5 % loss from a gain? Issue 11's per-scenario target
+("no scenario more than 5 % worse than the best constant") against the episode-to-episode spread
+of an evaluation campaign that ran both policies on many paired seeds.
+
+    python benchmarks/target_resolution.py    # -> results/target_resolution.md (seconds)
+
+It reads a campaign's ``runs.csv`` (default: ``results/validation_holdout``, 50 validation seeds
+per scenario that checkpoint selection never scored) and, per scenario and for each learned
+policy against the baseline:
+
+- the ratio of the learned policy's mean RMSE (each episode's mean over the training runs, as the
+  paired tables take it) to the baseline's, with a paired bootstrap 95 % CI over episodes
+  (resampling episodes, both policies together);
+- for a test campaign of ``--test-seeds`` (10) episodes drawn from the same population: the
+  probability that the scenario passes (RMSE ratio and fault-window-maximum ratio both <= 1.05),
+  and the 2.5-97.5 % range of its RMSE ratio;
+- the probability that every scenario passes, the product over scenarios (each scenario draws its
+  own seeds, so they are independent).
+
+The bootstrap treats the campaign's episodes as the population, so it shows how much of a
+verdict on ten seeds is the draw; it does not say which policy is better.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+import time
+from collections import defaultdict
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+from raukf_gym.across_seeds import bootstrap_ratios  # noqa: E402
+
+CAMPAIGN = os.path.join(REPO, "results", "validation_holdout")
+TOLERANCE = 1.05  # issue 11: no scenario more than 5 % worse than the best constant
+
+
+def read_campaign(path: str) -> dict[str, dict[str, dict[int, tuple[float, float]]]]:
+    """scenario -> policy -> seed -> (RMSE, fault-window max), each the mean over training runs."""
+    acc: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    with open(os.path.join(path, "runs.csv")) as fh:
+        for r in csv.DictReader(fh):
+            acc[r["scenario"]][r["policy"]][int(r["seed"])].append((float(r["attitude_rmse_deg"]), float(r["fault_window_max_deg"])))
+    return {sc: {p: {s: tuple(np.mean(v, axis=0)) for s, v in seeds.items()} for p, seeds in pols.items()} for sc, pols in acc.items()}
+
+
+def resolution(learned: np.ndarray, baseline: np.ndarray, test_seeds: int, reps: int, rng: np.random.Generator) -> dict:
+    """``learned``, ``baseline``: (episodes, 2) paired RMSE and fault-window max (NaN: no fault window).
+
+    Returns the campaign's RMSE ratio with its paired bootstrap 95 % CI, and for draws of
+    ``test_seeds`` episodes the probability of passing (every defined ratio <= TOLERANCE) and the
+    2.5-97.5 % range of the RMSE ratio."""
+    n = len(baseline)
+    has_fw = bool(np.all(np.isfinite(baseline[:, 1])))
+    cols = [0, 1] if has_fw else [0]
+    full = bootstrap_ratios(learned[:, cols], baseline[:, cols], n, reps, rng)
+    small = bootstrap_ratios(learned[:, cols], baseline[:, cols], test_seeds, reps, rng)
+    return {
+        "episodes": n,
+        "ratio": float(learned[:, 0].mean() / baseline[:, 0].mean()),
+        "ratio_ci": tuple(float(x) for x in np.percentile(full[:, 0], [2.5, 97.5])),
+        "fw_ratio": float(learned[:, 1].mean() / baseline[:, 1].mean()) if has_fw else math.nan,
+        "p_pass": float(np.mean(np.all(small <= TOLERANCE, axis=1))),
+        "small_range": tuple(float(x) for x in np.percentile(small[:, 0], [2.5, 97.5])),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--campaign", default=CAMPAIGN, metavar="DIR", help="an evaluation directory with runs.csv (default: %(default)s)")
+    ap.add_argument("--baseline", default="best_constant", help="the baseline policy's table name (default: %(default)s)")
+    ap.add_argument("--test-seeds", type=int, default=10, help="episodes per scenario of the test campaign the target is judged on (default: %(default)s)")
+    ap.add_argument("--reps", type=int, default=4000, help="bootstrap resamples (default: %(default)s)")
+    ap.add_argument("--out", default=os.path.join(REPO, "results", "target_resolution.md"))
+    ns = ap.parse_args()
+    if not os.path.isfile(os.path.join(ns.campaign, "runs.csv")):
+        sys.exit(f"error: --campaign {ns.campaign}: no runs.csv there (an evaluate --out directory)")
+    if not 2 <= ns.test_seeds <= 10000 or not 100 <= ns.reps <= 10**6:
+        sys.exit("error: --test-seeds must be 2-10000 and --reps 100-1000000")
+    t0 = time.time()
+    data = read_campaign(ns.campaign)
+    policies = sorted({p for pols in data.values() for p in pols if p.startswith("learned")})
+    if not policies or any(ns.baseline not in pols for pols in data.values()):
+        sys.exit(f"error: --campaign {ns.campaign}: needs learned policies and --baseline {ns.baseline} in every scenario")
+    rng = np.random.default_rng(0)
+    rel = os.path.relpath(ns.campaign, REPO)
+    lines = [
+        "# Can ten test seeds resolve the per-scenario target?",
+        "",
+        f"Made by `python benchmarks/target_resolution.py --campaign {rel} --test-seeds {ns.test_seeds}` on {time.strftime('%Y-%m-%d')} "
+        f"(seconds). Campaign: `{rel}/runs.csv`; baseline `{ns.baseline}`; {ns.reps} bootstrap resamples of its paired episodes. "
+        "Ratio: learned mean RMSE (each episode's mean over the training runs) / the baseline's, with its paired bootstrap 95 % CI. "
+        f"P(pass): how often a test campaign of {ns.test_seeds} episodes drawn from this campaign's would find the scenario "
+        f"within {TOLERANCE:.2f} x on RMSE and on the fault-window maximum (where the scenario has a fault); "
+        f"range: the 2.5-97.5 % range of its RMSE ratio on {ns.test_seeds} episodes. "
+        "The last row multiplies P(pass) over the scenarios (each draws its own seeds).",
+        "",
+    ]
+    for pol in policies:
+        n = ns.test_seeds
+        head = f"| scenario | episodes | RMSE ratio [95 % CI] | fault-window max ratio | P(pass) on {n} seeds | RMSE ratio range on {n} seeds |"
+        lines += [f"## {pol}", "", head, "|---|---|---|---|---|---|"]
+        p_all = 1.0
+        for sc, pols in data.items():
+            seeds = sorted(pols[ns.baseline])
+            if pol not in pols or sorted(pols[pol]) != seeds:
+                sys.exit(f"error: --campaign {ns.campaign}: {pol} and {ns.baseline} are not paired on scenario {sc}")
+            r = resolution(np.array([pols[pol][s] for s in seeds]), np.array([pols[ns.baseline][s] for s in seeds]), ns.test_seeds, ns.reps, rng)
+            p_all *= r["p_pass"]
+            fw = "-" if math.isnan(r["fw_ratio"]) else f"{r['fw_ratio']:.3f}"
+            lines.append(
+                f"| {sc} | {r['episodes']} | {r['ratio']:.3f} [{r['ratio_ci'][0]:.3f}, {r['ratio_ci'][1]:.3f}] | {fw} | {r['p_pass']:.2f} "
+                f"| {r['small_range'][0]:.3f}-{r['small_range'][1]:.3f} |"
+            )
+        lines += [f"| every scenario | | | | {p_all:.3f} | |", ""]
+    from raukf_gym.atomic import write_text_atomic
+
+    write_text_atomic(ns.out, "\n".join(lines))
+    print(f"wrote {ns.out} in {time.time() - t0:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
