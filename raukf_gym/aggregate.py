@@ -330,7 +330,9 @@ def plot_probability_of_improvement(
     whiskers = np.vstack([np.clip(point - lo, 0.0, None), np.clip(hi - point, 0.0, None)])
     rows = np.arange(len(pairs))
 
-    fig = Figure(figsize=(6.0, 1.0 + 0.45 * len(pairs)), layout="constrained")
+    # room for the longest "X vs Y" label (about 0.07 in per character at the default font size)
+    width_in = 4.5 + 0.07 * max(len(label) for label in labels)
+    fig = Figure(figsize=(width_in, 1.0 + 0.45 * len(pairs)), layout="constrained")
     ax = fig.add_subplot()
     ax.barh(rows, point, xerr=whiskers, color="tab:blue", alpha=0.75, capsize=3, error_kw=dict(lw=1.0))
     ax.axvline(0.5, color="0.3", ls="--", lw=1.0)  # no improvement either way

@@ -273,3 +273,15 @@ def test_plot_probability_of_improvement_writes_file_atomically(tmp_path):
 def test_plot_probability_of_improvement_rejects_empty_pairs(tmp_path):
     with pytest.raises(ValueError):
         plot_probability_of_improvement([], str(tmp_path / "poi.png"))
+
+
+def test_plot_probability_of_improvement_makes_room_for_long_labels(tmp_path):
+    """Labels as long as a campaign's ("learned:RUN@best,fallback_nis=R vs learned:...") fit the
+    figure: the constrained layout is applied, not dropped with a warning."""
+    import warnings
+
+    name = "learned:ppo_q_cost_2@best,fallback_nis=100"
+    pairs = [(name, "learned:ppo_q_cost_2@best,fallback_nis=30", 0.5, 0.4, 0.6)] * 16
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plot_probability_of_improvement(pairs, str(tmp_path / "poi.png"))
