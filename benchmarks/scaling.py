@@ -28,11 +28,11 @@ from raukf_gym.campaign import Job, run_campaign  # noqa: E402
 POLICIES = ["paper", "ukf", "q_only", "r_only", "oracle", "process_fault", "constant:gamma=0.02,chi2_threshold=3"]
 
 
-def eval_campaign(backend: str, workers: int, seeds: int, suite_path: str) -> tuple[float, float, int]:
+def eval_campaign(backend: str, workers: int, seeds: int, suite_path: str, policies: list[str]) -> tuple[float, float, int]:
     """(wall time [s], mean time inside a job [s], jobs) of the evaluation campaign, Ray start included."""
     from raukf_gym.evaluation import campaign_jobs, load_suite
 
-    jobs = campaign_jobs(load_suite(suite_path), POLICIES, seeds)
+    jobs = campaign_jobs(load_suite(suite_path), policies, seeds)
     t0 = time.perf_counter()
     rep = run_campaign(jobs, backend, workers)
     wall = time.perf_counter() - t0
@@ -74,10 +74,11 @@ def main() -> None:
     ap.add_argument("--suite", default=os.path.join(REPO, "configs", "scenarios", "test.yaml"))
     ap.add_argument("--overhead-jobs", type=int, default=400)
     ap.add_argument("--out", default=os.path.join(REPO, "results", "scaling.md"))
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 1 seed, 40 empty jobs; the numbers are not the benchmark's")
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 1 seed, two policies, 40 empty jobs; the numbers are not the benchmark's")
     a = ap.parse_args()
+    policies = POLICIES
     if a.quick:
-        a.seeds, a.overhead_jobs = 1, 40
+        a.seeds, a.overhead_jobs, policies = 1, 40, POLICIES[:2]
     try:
         import ray  # noqa: F401
 
@@ -87,7 +88,7 @@ def main() -> None:
     rows, walls = [], {}
     for backend in backends:
         for w in (1, 2):
-            wall, job_s, n = eval_campaign(backend, w, a.seeds, a.suite)
+            wall, job_s, n = eval_campaign(backend, w, a.seeds, a.suite, policies)
             walls[(backend, w)] = wall
             rows.append(f"| {backend} | {w} | {n} | {wall:.1f} | {job_s:.2f} |")
             print(rows[-1], flush=True)

@@ -35,14 +35,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--out", default=os.path.join(REPO, "results", "benchmark", "sensitivity.md"))
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 1 seed, the first two cases; the numbers are not the benchmark's")
     args = ap.parse_args()
+    cases = CASES[:2] if args.quick else CASES
+    if args.quick:
+        args.seeds = 1
     head = (
         "| case | UKF RMSE | RAUKF RMSE | oracle RMSE | UKF fault max | RAUKF fault max | oracle fault max "
         "| RAUKF Q_q (x, median last 10000 s) | claims passed |\n|---|---|---|---|---|---|---|---|---|"
     )
     rows = []
     t0 = time.perf_counter()
-    for label, overrides in CASES:
+    for label, overrides in cases:
         cfg = load_config(None, overrides + [f"benchmark.seeds={args.seeds}"])
         res = run_benchmark(cfg, progress=False)
         passed = sum(bool(c["passed"]) for c in res.claims)
@@ -61,7 +65,7 @@ def main() -> None:
         [
             "# Sensitivity of the paper benchmark to the assumed values",
             "",
-            f"Made by `python benchmarks/sensitivity.py --seeds {args.seeds}` "
+            f"Made by `python benchmarks/sensitivity.py {'--quick' if args.quick else f'--seeds {args.seeds}'}` "
             f"({time.strftime('%Y-%m-%d', time.gmtime())}, {time.perf_counter() - t0:.0f} s). "
             f"Means over {args.seeds} paired seeds; RMSE = steady-state attitude RMSE (10000-30000 s) [deg], "
             "fault max = maximum attitude error in 30000-31500 s [deg] of the fault scenario.",

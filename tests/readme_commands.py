@@ -35,7 +35,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
     scripts = {
         "benchmarks/perf_filter.py": ["--quick", "--filterpy-steps", "20"],
         "benchmarks/perf_env.py": ["--seconds", "0.2"],
-        "benchmarks/sensitivity.py": ["--seeds", "1"],
+        "benchmarks/sensitivity.py": ["--quick"],
         "benchmarks/gyro_step_tradeoff.py": ["--seeds", "1"],
         "benchmarks/soak.py": ["--quick"],
         "benchmarks/scaling.py": ["--quick"],
