@@ -29,26 +29,27 @@ import math
 import os
 import sys
 import time
-from collections import defaultdict
 
 import numpy as np
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from raukf_gym.across_seeds import bootstrap_ratios  # noqa: E402
+from raukf_gym.across_seeds import METRIC_COLUMNS, bootstrap_ratios, collapse_runs  # noqa: E402
+from raukf_gym.across_seeds import SCENARIO_TOLERANCE as TOLERANCE  # noqa: E402
 
 CAMPAIGN = os.path.join(REPO, "results", "validation_holdout")
-TOLERANCE = 1.05  # issue 11: no scenario more than 5 % worse than the best constant
 
 
 def read_campaign(path: str) -> dict[str, dict[str, dict[int, tuple[float, float]]]]:
-    """scenario -> policy -> seed -> (RMSE, fault-window max), each the mean over training runs."""
-    acc: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    """scenario -> policy -> seed -> (RMSE, fault-window max), each the mean over training runs
+    (:func:`raukf_gym.across_seeds.collapse_runs`, as the paired tables take it)."""
     with open(os.path.join(path, "runs.csv")) as fh:
-        for r in csv.DictReader(fh):
-            acc[r["scenario"]][r["policy"]][int(r["seed"])].append((float(r["attitude_rmse_deg"]), float(r["fault_window_max_deg"])))
-    return {sc: {p: {s: tuple(np.mean(v, axis=0)) for s, v in seeds.items()} for p, seeds in pols.items()} for sc, pols in acc.items()}
+        rows = [{**r, "seed": int(r["seed"]), **{m: float(r[m]) for m in METRIC_COLUMNS}} for r in csv.DictReader(fh)]
+    out: dict = {}
+    for r in collapse_runs(rows):
+        out.setdefault(r["scenario"], {}).setdefault(r["policy"], {})[r["seed"]] = (r["attitude_rmse_deg"], r["fault_window_max_deg"])
+    return out
 
 
 def resolution(learned: np.ndarray, baseline: np.ndarray, test_seeds: int, reps: int, rng: np.random.Generator) -> dict:

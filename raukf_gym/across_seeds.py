@@ -40,6 +40,8 @@ METRIC_COLUMNS = (
     "false_alarm_rate",
     "final_error_deg",
 )
+#: issue 11: no scenario more than 5 % worse than the best constant (ratio of IQMs, RMSE and fault-window max)
+SCENARIO_TOLERANCE = 1.05
 BASELINE_ORDER = ("paper", "ukf", "best_constant", "process_fault", "q_only", "r_only", "oracle", "random")
 
 
@@ -187,13 +189,13 @@ def targets(rows: Sequence[dict], acr: dict, learned: str) -> list[dict]:
                 worst.append((e["fault_max_iqm"] / b["fault_max_iqm"], sc, "fault-window max"))
         r, sc, m = max(worst)
         n, lo, hi = _episode_ci(flat, learned, "best_constant", sc, "attitude_rmse_deg" if m == "RMSE" else "fault_window_max_deg")
-        over = sorted({s for x, s, _ in worst if x > 1.05})
+        over = sorted({s for x, s, _ in worst if x > SCENARIO_TOLERANCE})
         out.append(
             {
                 "target": "no scenario more than 5 % worse than best_constant (IQM; RMSE and fault-window max)",
-                "passed": bool(r <= 1.05),
+                "passed": bool(r <= SCENARIO_TOLERANCE),
                 "measured": f"worst: {sc} {m} ratio {r:.3f} (ratio of its episode means, paired bootstrap 95 % CI over {n} episodes: {lo:.3f}-{hi:.3f}); "
-                f"{len(over)} of {len(L['per_scenario'])} scenarios above 1.05",
+                f"{len(over)} of {len(L['per_scenario'])} scenarios above {SCENARIO_TOLERANCE}",
             }
         )
     if "paper" in pol:

@@ -231,12 +231,9 @@ class FallbackPolicy:
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         action, state = self.learned.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
-        action = np.array(action, dtype=np.float32, copy=True)
-        mask = self.fallback_mask(observation)
-        if action.ndim == 1:
-            return (np.zeros_like(action) if mask[0] else action), state
-        action[mask] = 0.0
-        return action, state
+        rows = np.array(np.atleast_2d(action), dtype=np.float32)  # a copy; one row for a single observation
+        rows[self.fallback_mask(observation)] = 0.0
+        return rows.reshape(np.shape(action)), state
 
 
 #: options after a model spec's run directory: ``model:RUN_DIR[@best],fallback_nis=R``

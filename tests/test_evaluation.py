@@ -202,8 +202,7 @@ class _Ones:
     variant, train_seed, name = "raukf", 7, "ones"
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        obs = np.atleast_2d(observation)
-        return np.ones((obs.shape[0], 3), np.float32).squeeze(0) if np.ndim(observation) == 1 else np.ones((obs.shape[0], 3), np.float32), None
+        return np.ones(np.shape(observation)[:-1] + (3,), np.float32), None
 
 
 def test_fallback_hands_control_to_action_zero_where_the_slow_nis_is_high():
