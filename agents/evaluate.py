@@ -9,7 +9,10 @@ Policies: ``paper``, ``ukf``, ``q_only``, ``r_only``, ``oracle``, ``random``,
 results/tuning/best_constant.json) and ``model:RUN_DIR[@best]`` (a run's saved SB3 model with its
 VecNormalize statistics, verified against the run's manifest, acting through the action mapping
 it was trained with; ``,fallback_nis=R`` after it hands control to action 0 while the slow mean NIS
-is at least R times its healthy value, :class:`raukf_gym.evaluation.FallbackPolicy`). ``model:DIR`` of a multi-seed training (``raukf-gym train --seeds``) is one
+is at least R times its healthy value, :class:`raukf_gym.evaluation.FallbackPolicy`;
+``,recover_nis=R`` after it or after ``best_constant`` sets gamma and the threshold to the tops of
+their ranges while the slow mean NIS is at least R times healthy and the field magnitude looks
+healthy, :class:`raukf_gym.evaluation.RecoverPolicy`). ``model:DIR`` of a multi-seed training (``raukf-gym train --seeds``) is one
 policy with a run per training seed. Every spec is checked, and every model loaded, before any
 episode runs. Writes ``--out`` (default ``runs/evaluate__<time>``): ``runs.csv`` (one row per
 scenario, policy run and seed), ``summary.md`` / ``summary.json`` (mean, 95 % CI, paired
@@ -72,8 +75,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--suite", default="configs/scenarios/test.yaml", metavar="FILE", help="scenario suite (format: configs/README.md; default: %(default)s)")
     p.add_argument("--policies", nargs="+", default=DEFAULT_POLICIES, metavar="SPEC", help="policies to compare on paired seeds (default: %(default)s); forms: "
-                   "paper, ukf, q_only, r_only, oracle, process_fault, random, constant:gamma=G,chi2_threshold=T, best_constant[:FILE], "
-                   "model:RUN_DIR[@best][,fallback_nis=R] (a multi-seed training directory: one policy, a run per seed)")  # fmt: skip
+                   "paper, ukf, q_only, r_only, oracle, process_fault, random, constant:gamma=G,chi2_threshold=T, best_constant[:FILE][,recover_nis=R], "
+                   "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R] (a multi-seed training directory: one policy, a run per seed)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=None, help="paired seeds per scenario (default: the suite's)")
     p.add_argument("--out", default=None, metavar="DIR", help="output directory, relative to the working directory (default: a new runs/evaluate__<time>)")
     p.add_argument("--force", action="store_true", help="write into --out even if it is not empty")

@@ -101,14 +101,18 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=os.path.join(REPO, "results", "gyro_step_tradeoff.md"))
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 1 seed, 2 x 2 constants, 16 detectability episodes, one switch; not the benchmark")
     args = ap.parse_args()
+    gammas, thresholds, n_detect, switches = GAMMAS, THRESHOLDS, 128, [(h, t) for h in (11.3449, 1000.0) for t in (0.03, 0.1)]
+    if args.quick:
+        args.seeds, gammas, thresholds, n_detect, switches = 1, GAMMAS[:2], THRESHOLDS[:2], 16, switches[:1]
     t0 = time.time()
     suite = E.load_suite(SUITE)
     seeds = [suite.base_seed + i for i in range(args.seeds)]
     names = [sc.name for sc in suite.scenarios]
 
     # 1. constant settings
-    specs = ["paper"] + [f"constant:gamma={g},chi2_threshold={t}" for g in GAMMAS for t in THRESHOLDS]
+    specs = ["paper"] + [f"constant:gamma={g},chi2_threshold={t}" for g in gammas for t in thresholds]
     rows = E.run_campaign(suite, specs, seeds=args.seeds, workers=args.workers, progress=False)
     mean = {(r["scenario"], r["policy"]): [] for r in rows}
     for r in rows:
@@ -117,7 +121,7 @@ def main() -> None:
     out = [
         "# Gyro-bias steps: the price of beating the paper on healthy data",
         "",
-        f"Made by `python benchmarks/gyro_step_tradeoff.py --seeds {args.seeds}` ({time.strftime('%Y-%m-%d')}, {{elapsed}} s). "
+        f"Made by `python benchmarks/gyro_step_tradeoff.py --seeds {args.seeds}{' --quick' if args.quick else ''}` ({time.strftime('%Y-%m-%d')}, {{elapsed}} s). "
         f"Suite `configs/scenarios/gyro_tradeoff.yaml`, {args.seeds} paired seeds; the start-up hold of the env applies to every policy.",
         "",
         "## 1. Constant settings: mean attitude RMSE as a ratio to the paper policy",
@@ -127,14 +131,14 @@ def main() -> None:
         "| gamma | threshold | " + " | ".join(names) + " |",
         "|---|---|" + "---|" * len(names),
     ]
-    for g in GAMMAS:
-        for t in THRESHOLDS:
+    for g in gammas:
+        for t in thresholds:
             label = E.policy_labels([f"constant:gamma={g},chi2_threshold={t}"])[f"constant:gamma={g},chi2_threshold={t}"]
             cells = [f"{np.mean(mean[(sc, label)]) / paper[sc]:.2f}" for sc in names]
             out.append(f"| {g:g} | {t:g} | " + " | ".join(cells) + " |")
 
     # 2. detectability
-    out += ["", "## 2. Does the observation show a gyro-bias step?", ""] + detectability(128, 900000)
+    out += ["", "## 2. Does the observation show a gyro-bias step?", ""] + detectability(n_detect, 900000)
 
     # 3. detect and switch
     out += [
@@ -144,12 +148,11 @@ def main() -> None:
         "| after the trigger | trigger | " + " | ".join(names) + " |",
         "|---|---|" + "---|" * len(names),
     ]
-    for high in (11.3449, 1000.0):
-        for trigger in (0.03, 0.1):
-            pol = DetectAndSwitch(3.0, high, trigger)
-            rows = {sc.name: E.run_scenario(suite, sc, lambda env_cfg, pol=pol: pol, "detect_and_switch", seeds) for sc in suite.scenarios}
-            cells = [f"{np.mean([r['attitude_rmse_deg'] for r in rows[sc.name]]) / paper[sc.name]:.2f}" for sc in suite.scenarios]
-            out.append(f"| threshold {high:g} | {trigger:g} | " + " | ".join(cells) + " |")
+    for high, trigger in switches:
+        pol = DetectAndSwitch(3.0, high, trigger)
+        rows = {sc.name: E.run_scenario(suite, sc, lambda env_cfg, pol=pol: pol, "detect_and_switch", seeds) for sc in suite.scenarios}
+        cells = [f"{np.mean([r['attitude_rmse_deg'] for r in rows[sc.name]]) / paper[sc.name]:.2f}" for sc in suite.scenarios]
+        out.append(f"| threshold {high:g} | {trigger:g} | " + " | ".join(cells) + " |")
     text = "\n".join(out).replace("{elapsed}", f"{time.time() - t0:.0f}") + "\n"
     write_text_atomic(args.out, text)
     print(text)

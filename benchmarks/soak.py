@@ -118,8 +118,8 @@ def soak(num_envs: int, seconds: float, episode_s: float, seed: int) -> dict:
     return stats
 
 
-def bad_input_table(tmp: str) -> list[dict]:
-    """Train a tiny run (the cases need one), then run every case."""
+def bad_input_table(tmp: str, every: int = 1) -> list[dict]:
+    """Train a tiny run (the cases need one), then run every case (every ``every``-th: a smoke run)."""
     from raukf_gym.cli import main
 
     env = os.path.join(tmp, "env.yaml")
@@ -134,7 +134,7 @@ def bad_input_table(tmp: str) -> list[dict]:
     assert main(["train", *[x for a in args for x in ("--set", a)], "--out", run_dir, "--quiet"]) == 0
     ph = prepare(os.path.join(tmp, "bad"), run_dir)
     rows = []
-    for case, words in CASES:
+    for case, words in CASES[::every]:
         cwd = tempfile.mkdtemp(dir=tmp, prefix="cwd-")
         roots = [ph["tmp"], cwd, run_dir]
         before = [snapshot(r) for r in roots]
@@ -215,7 +215,7 @@ def main() -> int:
     ap.add_argument("--episode-s", type=float, default=20000.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=os.path.join(REPO, "results", "reliability.md"))
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 16 envs of 2000 s for 10 s")
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 16 envs of 2000 s for 10 s, every 8th bad input (tests/test_bad_inputs.py runs them all)")
     a = ap.parse_args()
     if a.quick:
         a.minutes, a.num_envs, a.episode_s = 10 / 60, 16, 2000.0
@@ -223,7 +223,7 @@ def main() -> int:
     s = soak(a.num_envs, a.minutes * 60.0, a.episode_s, a.seed)
     print(f"soak: {s['episodes']} episodes, {s['exceptions']} exceptions, {s['nonfinite_obs']} non-finite obs, {s['diverged']} diverged, {s['lost']} lost", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        rows = bad_input_table(tmp)
+        rows = bad_input_table(tmp, every=8 if a.quick else 1)
     write_text_atomic(a.out, report(s, rows, command.strip(), a.num_envs, a.episode_s))
     bad = [r for r in rows if not r["ok"]]
     print(f"bad input: {len(rows) - len(bad)} of {len(rows)} cases as required -> {a.out}")

@@ -8,7 +8,12 @@ Every candidate runs every validation scenario on the suite's paired seeds throu
   of its values (gamma, threshold, Q ceiling, process-fault response), the UKF and the RUKF;
 - a hand rule: the best constant, with gamma raised while the 100-s process-fault statistic is high
   or a detection is recent (what a policy could do about a gyro-bias step before and after its
-  detector fires).
+  detector fires);
+- lost-state rules: the best constant, with gamma 1 and no R scaling (threshold 1000, the
+  clairvoyant switch's best values) while the innovations say the filter is off (the slow mean NIS
+  10 x healthy, or the interval mean NIS above 3 x healthy for 100 or 300 s) and the field
+  magnitude, which does not depend on the attitude, says the magnetometer is healthy (what a
+  policy could do once a large step has pulled the filter away, without a process-fault detection).
 
 - a clairvoyant switch, for the gyro-bias-step scenarios only: the best constant until the true
   fault onset, then other values for a while. It reads the truth (the onset), so it is a bound on
@@ -65,6 +70,15 @@ RULES: list[tuple[str, float, float, float]] = [
     ("rule: gamma 0.3 while z_100 > 10 or < 1000 s after a detection", 0.3, 1000.0, 10.0),
     ("rule: gamma 1 while z_100 > 8 or < 1000 s after a detection", 1.0, 1000.0, 8.0),
 ]
+#: (label, changes to the best constant while on, on while the slow mean NIS is at least this many times
+#: healthy (> 0) or the interval mean NIS has stayed above 3 x healthy for minus this many seconds (< 0))
+LOST_RULES: list[tuple[str, dict, float]] = [
+    ("lost rule: gamma 1, threshold 1000 while slow NIS > 10 x healthy", {"gamma": 1.0, "chi2_threshold": 1000.0}, 10.0),
+    ("lost rule: gamma 1, threshold 1000 while NIS > 3 x healthy for 300 s", {"gamma": 1.0, "chi2_threshold": 1000.0}, -300.0),
+    ("lost rule: gamma 1, threshold 1000 while NIS > 3 x healthy for 100 s", {"gamma": 1.0, "chi2_threshold": 1000.0}, -100.0),
+]
+LOST_GATE_RMS = 0.3  # |log10 RMS of the field-magnitude residual| below this (2 x) counts as a healthy magnetometer
+LOST_GATE_MEAN = 2.0  # and |its mean| below this
 #: (label, changes to the best constant from the true onset on, for this long [s])
 CLAIRVOYANT: list[tuple[str, dict, float]] = [
     ("at the onset: gamma 0.3 for 1000 s", {"gamma": 0.3}, 1000.0),
@@ -125,6 +139,35 @@ class GammaRule:
         return (a[0] if obs.ndim == 1 else a), state
 
 
+class LostRule:
+    """The best constant, with ``changes`` while the filter looks lost and the magnetometer looks
+    healthy: the slow mean NIS at least ``trigger`` x healthy (``trigger`` > 0), or the interval
+    mean NIS above 3 x healthy for ``-trigger`` seconds (``trigger`` < 0; entry ``anomaly_time``),
+    and the field-magnitude residual (attitude-independent) near its healthy values. Observations
+    only; SB3's predict signature."""
+
+    def __init__(self, env_cfg, values: dict, changes: dict, trigger: float):
+        from raukf_gym.envs.layout import ANOMALY_DECADES, ANOMALY_SCALE_S, O_ANOMALY, O_NIS_SLOW, O_R_MEAN, O_R_RMS
+        from raukf_gym.policies import ConstantPolicy
+
+        self.variant = "raukf"
+        self._off = ConstantPolicy(env_cfg=env_cfg, **values)._a
+        self._on = ConstantPolicy(env_cfg=env_cfg, **{**values, **changes})._a
+        if trigger > 0:
+            self._i, self._level = O_NIS_SLOW, math.log10(trigger)
+        else:
+            self._i, self._level = O_ANOMALY, math.log10(1.0 - trigger / ANOMALY_SCALE_S) / ANOMALY_DECADES
+        self._i_rms, self._i_mean = O_R_RMS, O_R_MEAN
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(observation)
+        batch = obs.reshape(1, -1) if obs.ndim == 1 else obs
+        healthy_mag = (np.abs(batch[:, self._i_rms]) < LOST_GATE_RMS) & (np.abs(batch[:, self._i_mean]) < LOST_GATE_MEAN)
+        on = (batch[:, self._i] >= self._level) & healthy_mag
+        a = np.where(on[:, None], self._on[None], self._off[None]).astype(np.float32)
+        return (a[0] if obs.ndim == 1 else a), state
+
+
 class OnsetSwitch:
     """The best constant until each episode's true fault onset, then ``changes`` for ``window_s``.
     It reads the truth (the onset, drawn from the episode seed exactly as the env draws it), so it
@@ -179,6 +222,7 @@ def run_case(label: str, scenario: str, seeds: int, dev: bool = False, shared: b
     values = json.load(open(BEST))["values"]
     const = {c[0]: c for c in CONSTANTS}
     rules = {r[0]: r for r in RULES}
+    lost_rules = {r[0]: r for r in LOST_RULES}
     clairvoyant = {c[0]: c for c in CLAIRVOYANT}
     episode_seeds = seed_list(suite, scenario, seeds, dev, shared)
     if label.startswith("model:"):
@@ -198,6 +242,11 @@ def run_case(label: str, scenario: str, seeds: int, dev: bool = False, shared: b
 
         def make(env_cfg):
             return GammaRule(env_cfg, values, g, w, z)
+    elif label in lost_rules:
+        _, changes, trigger = lost_rules[label]
+
+        def make(env_cfg):
+            return LostRule(env_cfg, values, changes, trigger)
     elif const[label][1] is not None:
         def make(env_cfg):
             return make_policy(const[label][1], env_cfg)
@@ -227,10 +276,10 @@ def main() -> None:
     names = [s.name for s in suite.scenarios]
     seeds = args.seeds or suite.seeds
     consts = [c[0] for c in CONSTANTS]
-    rules = [r[0] for r in RULES]
+    rules = [r[0] for r in RULES] + [r[0] for r in LOST_RULES]
     clair = [c[0] for c in CLAIRVOYANT]
     if args.quick:
-        names, seeds, consts, rules, clair, args.workers = ["train_like_nominal", "gyro_bias_step"], 1, consts[:2], rules[:1], clair[:1], 1
+        names, seeds, consts, rules, clair, args.workers = ["train_like_nominal", "gyro_bias_step"], 1, consts[:2], rules[:1] + rules[-1:], clair[:1], 1
     labels = consts + rules
     clair_names = [s for s in CLAIRVOYANT_SCENARIOS if s in names]
     dev_seeds = 2 if args.quick else DEV_SEEDS

@@ -236,26 +236,75 @@ class FallbackPolicy:
         return rows.reshape(np.shape(action)), state
 
 
-#: options after a model spec's run directory: ``model:RUN_DIR[@best],fallback_nis=R``
-MODEL_OPTIONS = {"fallback_nis": (1.0, 1e6)}
+class RecoverPolicy:
+    """A policy whose gamma and chi2_threshold go to the top of their action ranges (+1: gamma 1
+    and threshold 1000 in the shipped ranges, the fastest Q adaptation and no R scaling) on every
+    interval where the filter looks lost while the magnetometer looks healthy: the observation's
+    slow mean NIS (``nis_mean_slow``) at or above ``log10(nis_ratio)``, and the field-magnitude
+    residual, which does not depend on the attitude, near its healthy values (``mag_residual_rms``
+    within a factor of 2 of healthy, ``|mag_residual_mean|`` < 2). A lost attitude with a healthy
+    magnetometer is what a large gyro-bias step leaves behind; R scaling then discards the very
+    measurements that would pull the filter back (the clairvoyant switch of
+    results/suite_headroom.md). Reads the observation only. Written ``,recover_nis=R`` after a
+    ``model:`` or ``best_constant`` spec; tried on the validation suite (results/README.md)."""
+
+    RMS_GATE = 0.3  # |log10 RMS of the field-magnitude residual| below this: within 2 x of healthy
+    MEAN_GATE = 2.0  # |mean normalised field-magnitude residual| below this
+
+    def __init__(self, inner, nis_ratio: float, action_names: Sequence[str]):
+        from raukf_gym.envs.layout import O_NIS_SLOW, O_R_MEAN, O_R_RMS
+
+        missing = [n for n in ("gamma", "chi2_threshold") if n not in action_names]
+        if missing:
+            raise ConfigError(f"recover_nis needs a policy that sets gamma and chi2_threshold; this one does not set {', '.join(missing)}")
+        self.inner = inner
+        self.nis_ratio = float(nis_ratio)
+        self._cols = [list(action_names).index(n) for n in ("gamma", "chi2_threshold")]
+        self._i_slow, self._i_rms, self._i_mean = O_NIS_SLOW, O_R_RMS, O_R_MEAN  # the newest frame's entries
+        self._threshold = math.log10(self.nis_ratio)
+        self.variant = inner.variant
+        self.train_seed = getattr(inner, "train_seed", None)
+        self.name = f"{inner.name},recover_nis={self.nis_ratio:g}"
+
+    def adapt_env(self, env_cfg: EnvConfig) -> EnvConfig:
+        return self.inner.adapt_env(env_cfg) if hasattr(self.inner, "adapt_env") else env_cfg
+
+    def check_spaces(self, env_cfg: EnvConfig, spec: str) -> None:
+        if hasattr(self.inner, "check_spaces"):
+            self.inner.check_spaces(env_cfg, spec)
+
+    def recover_mask(self, observation) -> np.ndarray:
+        """Which rows of a batch of observations take the recovery settings."""
+        obs = np.atleast_2d(np.asarray(observation, dtype=np.float32))
+        lost = obs[:, self._i_slow] >= self._threshold
+        magnetometer_healthy = (np.abs(obs[:, self._i_rms]) < self.RMS_GATE) & (np.abs(obs[:, self._i_mean]) < self.MEAN_GATE)
+        return lost & magnetometer_healthy
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        action, state = self.inner.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
+        rows = np.array(np.atleast_2d(action), dtype=np.float32)  # a copy; one row for a single observation
+        rows[np.ix_(self.recover_mask(observation), self._cols)] = 1.0
+        return rows.reshape(np.shape(action)), state
 
 
-def split_model_spec(spec: str) -> tuple[str, str, dict[str, float]]:
-    """``model:RUN_DIR[@best][,fallback_nis=R]`` -> (run directory, ``""`` or ``"best"``, options).
-    The directory is returned as written; a malformed spec raises a one-line ConfigError."""
-    body, *opts = spec.split(":", 1)[1].split(",")
-    path, at, which = body.partition("@")
-    if not path:
-        raise ConfigError(f"policy {spec!r}: needs a run directory (model:RUN_DIR or model:RUN_DIR@best)")
-    if at and which != "best":
-        raise ConfigError(f"policy {spec!r}: @{which} is not allowed; use model:RUN_DIR (final model) or model:RUN_DIR@best")
+#: options after a ``model:`` spec's run directory (``model:RUN_DIR[@best],fallback_nis=R``) or
+#: after ``best_constant[:FILE]`` (recover_nis only): (low, high], low excluded
+MODEL_OPTIONS = {"fallback_nis": (1.0, 1e6), "recover_nis": (1.0, 1e6)}
+CONSTANT_OPTIONS = ("recover_nis",)
+
+
+def _allowed_options(names: Sequence[str]) -> str:
+    return ", ".join(f"{k}=R ({MODEL_OPTIONS[k][0]:g} < R <= {MODEL_OPTIONS[k][1]:g})" for k in names)
+
+
+def _parse_options(spec: str, parts: Sequence[str], names: Sequence[str]) -> dict[str, float]:
+    """``k=v`` parts of a spec, each an option of ``names`` in its range; else a one-line ConfigError."""
     options: dict[str, float] = {}
-    for part in opts:
+    for part in parts:
         k, eq, v = part.partition("=")
         k = k.strip()
-        if not eq or k not in MODEL_OPTIONS:
-            lo, hi = MODEL_OPTIONS["fallback_nis"]
-            raise ConfigError(f"policy {spec!r}: {part.strip()!r} is not an option; allowed: fallback_nis=R ({lo:g} < R <= {hi:g})")
+        if not eq or k not in names:
+            raise ConfigError(f"policy {spec!r}: {part.strip()!r} is not an option; allowed: {_allowed_options(names)}")
         lo, hi = MODEL_OPTIONS[k]
         try:
             x = float(v)
@@ -264,7 +313,28 @@ def split_model_spec(spec: str) -> tuple[str, str, dict[str, float]]:
         if not (lo < x <= hi):
             raise ConfigError(f"policy {spec!r}: {k} = {v.strip()} is out of range: allowed {lo:g} < {k} <= {hi:g}")
         options[k] = x
-    return path, which if at else "", options
+    if "fallback_nis" in options and "recover_nis" in options:
+        raise ConfigError(f"policy {spec!r}: fallback_nis and recover_nis are alternatives; give one")
+    return options
+
+
+def split_model_spec(spec: str) -> tuple[str, str, dict[str, float]]:
+    """``model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R]`` -> (run directory, ``""`` or
+    ``"best"``, options). The directory is returned as written; a malformed spec raises a one-line
+    ConfigError."""
+    body, *opts = spec.split(":", 1)[1].split(",")
+    path, at, which = body.partition("@")
+    if not path:
+        raise ConfigError(f"policy {spec!r}: needs a run directory (model:RUN_DIR or model:RUN_DIR@best)")
+    if at and which != "best":
+        raise ConfigError(f"policy {spec!r}: @{which} is not allowed; use model:RUN_DIR (final model) or model:RUN_DIR@best")
+    return path, which if at else "", _parse_options(spec, opts, tuple(MODEL_OPTIONS))
+
+
+def split_constant_spec(spec: str) -> tuple[str, dict[str, float]]:
+    """``best_constant[:FILE][,recover_nis=R]`` -> (the file or ``""``, options)."""
+    body, *opts = spec.split(",")
+    return (body.split(":", 1)[1] if ":" in body else ""), _parse_options(spec, opts, CONSTANT_OPTIONS)
 
 
 def _run_config(run_dir: str) -> dict:
@@ -307,7 +377,8 @@ def run_dirs_of(path: str) -> list[str]:
 
 POLICY_SPECS = (
     "paper, ukf, q_only, r_only, oracle, process_fault, random, "
-    "constant:gamma=G,chi2_threshold=T[,mu=M,pf_threshold=Z,pf_cap_deg_h=C,pf_refractory_s=S,q_max_ratio=R], best_constant[:FILE], model:RUN_DIR[@best][,fallback_nis=R]"
+    "constant:gamma=G,chi2_threshold=T[,mu=M,pf_threshold=Z,pf_cap_deg_h=C,pf_refractory_s=S,q_max_ratio=R], "
+    "best_constant[:FILE][,recover_nis=R], model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R]"
 )
 
 
@@ -334,9 +405,17 @@ def _constant_kwargs(spec: str) -> dict[str, float]:
     return kw
 
 
+def _recover(spec: str, policy, nis_ratio: float, action_names: Sequence[str]) -> RecoverPolicy:
+    try:
+        return RecoverPolicy(policy, nis_ratio, action_names)
+    except ConfigError as exc:
+        raise ConfigError(f"policy {spec!r}: {exc}") from None
+
+
 def policy_from_spec(spec: str, env_cfg: EnvConfig):
     """``paper | ukf | q_only | r_only | oracle | random | constant:gamma=G,chi2_threshold=T
-    | best_constant[:PATH] | model:RUN_DIR[@best]`` (``@best``: the run's held-out-selected model).
+    | best_constant[:PATH][,recover_nis=R] | model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R]``
+    (``@best``: the run's held-out-selected model; the options: :class:`FallbackPolicy`, :class:`RecoverPolicy`).
 
     Every malformed spec raises :class:`ConfigError` naming it and the allowed forms."""
     from raukf_gym.policies import REFERENCE_POLICIES, make_policy
@@ -354,9 +433,14 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
             )
         pol = LearnedPolicy(runs[0], which=which or "final")
         pol.check_spaces(env_cfg, spec)
-        return FallbackPolicy(pol, options["fallback_nis"]) if "fallback_nis" in options else pol
-    if spec == "best_constant" or spec.startswith("best_constant:"):
-        path = spec.split(":", 1)[1] if ":" in spec else DEFAULT_BEST_CONSTANT
+        if "fallback_nis" in options:
+            return FallbackPolicy(pol, options["fallback_nis"])
+        if "recover_nis" in options:
+            return _recover(spec, pol, options["recover_nis"], pol.adapt_env(env_cfg).action.learned())
+        return pol
+    if spec == "best_constant" or spec.startswith(("best_constant:", "best_constant,")):
+        path, options = split_constant_spec(spec)
+        path = path or DEFAULT_BEST_CONSTANT
         try:
             with open(resolve_input(path)) as fh:
                 best = json.load(fh)
@@ -371,7 +455,7 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
         except (ValueError, TypeError) as exc:
             raise ConfigError(f"policy {spec!r}: {exc}") from None
         p.name = "best_constant"
-        return p
+        return _recover(spec, p, options["recover_nis"], env_cfg.action.learned()) if "recover_nis" in options else p
     if spec.startswith("constant:"):
         kw = _constant_kwargs(spec)
         try:
@@ -395,7 +479,8 @@ def policy_labels(specs: Sequence[str]) -> dict[str, str]:
         if spec.startswith("model:"):
             out[spec] = "learned" if len(models) == 1 else "learned:" + os.path.basename(os.path.normpath(spec[6:]))
         elif spec.startswith("best_constant"):
-            out[spec] = "best_constant"
+            options = spec.partition(",")[2]
+            out[spec] = "best_constant" + (f",{options}" if options else "")
         else:
             out[spec] = spec
     if len(set(out.values())) != len(out):

@@ -19,6 +19,17 @@ from raukf_gym.sim.faults import FaultConfig  # noqa: E402
 from raukf_gym.sim.scenario import ScenarioConfig  # noqa: E402
 from raukf_gym.sim.trajectory import generate_batch  # noqa: E402
 
+#: the slowest test files, slowest first (``--durations`` on 2 cores): the test command's
+#: ``--dist loadfile --no-loadscope-reorder`` hands files to the two workers in collection order, so
+#: these start first (xdist's own order, the files with the most tests first, started the README
+#: files, which hold few but long tests, near the end)
+SLOW_FILES_FIRST = ("test_readme_scripts.py", "test_readme.py", "test_wheel.py", "test_campaign.py", "filter/test_process_fault.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {f"tests/{name}": i for i, name in enumerate(SLOW_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))  # stable: a file keeps its own order
+
 
 def short_scenario(duration_s: float = 3000.0, faults=()) -> ScenarioConfig:
     return dataclasses.replace(ScenarioConfig(), duration_s=duration_s, faults=tuple(faults))

@@ -184,7 +184,9 @@ def test_model_spec_options_by_hand():
     assert split_model_spec("model:runs/a@best") == ("runs/a", "best", {})
     assert split_model_spec("model:runs/a@best,fallback_nis=30") == ("runs/a", "best", {"fallback_nis": 30.0})
     assert split_model_spec("model:runs/a,fallback_nis=1e6") == ("runs/a", "", {"fallback_nis": 1e6})
+    assert split_model_spec("model:runs/a@best,recover_nis=10") == ("runs/a", "best", {"recover_nis": 10.0})
     for bad, words in [
+        ("model:runs/a@best,fallback_nis=10,recover_nis=10", "alternatives; give one"),
         ("model:runs/a@best,fallback_nis=1", "out of range"),
         ("model:runs/a@best,fallback_nis=inf", "out of range"),
         ("model:runs/a@best,fallback_nis=nan", "out of range"),
@@ -218,6 +220,69 @@ def test_fallback_hands_control_to_action_zero_where_the_slow_nis_is_high():
     assert single.tolist() == [0.0] * 3
     assert pol.predict(obs[0])[0].tolist() == [1.0] * 3
     assert (pol.train_seed, pol.name) == (7, "ones,fallback_nis=100")
+
+
+def test_constant_spec_options_by_hand():
+    from raukf_gym.evaluation import policy_labels, split_constant_spec
+    from raukf_gym.validation import ConfigError
+
+    assert split_constant_spec("best_constant") == ("", {})
+    assert split_constant_spec("best_constant:b.json") == ("b.json", {})
+    assert split_constant_spec("best_constant:b.json,recover_nis=10") == ("b.json", {"recover_nis": 10.0})
+    for bad, words in [("best_constant,fallback_nis=10", "allowed: recover_nis=R"), ("best_constant,recover_nis=1", "out of range"),
+                       ("best_constant,recover_nis=x", "not a number")]:  # fmt: skip
+        with pytest.raises(ConfigError, match=words):
+            split_constant_spec(bad)
+    labels = policy_labels(["best_constant", "best_constant,recover_nis=10"])
+    assert labels == {"best_constant": "best_constant", "best_constant,recover_nis=10": "best_constant,recover_nis=10"}
+
+
+def test_recovery_raises_gamma_and_threshold_where_lost_with_a_healthy_magnetometer():
+    """Rows by hand: the slow NIS under and at the trigger (10 x healthy: log10 = 1), and at it with
+    the field-magnitude residual's RMS or mean outside the healthy gate. Only gamma and the
+    threshold (columns 0 and 1 of this action) move, to +1; the third entry keeps the policy's."""
+    from raukf_gym.envs.layout import N_OBS, O_NIS_SLOW, O_R_MEAN, O_R_RMS
+    from raukf_gym.evaluation import RecoverPolicy
+    from raukf_gym.validation import ConfigError
+
+    class _Halves(_Ones):
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return np.full(np.shape(observation)[:-1] + (3,), 0.5, np.float32), None
+
+    pol = RecoverPolicy(_Halves(), nis_ratio=10.0, action_names=("chi2_threshold", "q_max_ratio", "gamma"))
+    obs = np.zeros((6, N_OBS), np.float32)
+    obs[:, O_NIS_SLOW] = [0.99, 1.0, 1.0, 1.0, 1.0, 3.0]
+    obs[2, O_R_RMS] = 0.31  # RMS residual 2.04 x healthy: a magnetometer fault or an R mismatch
+    obs[3, O_R_RMS] = -0.31
+    obs[4, O_R_MEAN] = -2.5  # a magnitude bias
+    action, _ = pol.predict(obs)
+    up = [1.0, 0.5, 1.0]  # chi2_threshold and gamma at +1, q_max_ratio as the policy set it
+    assert action.tolist() == [[0.5] * 3, up, [0.5] * 3, [0.5] * 3, [0.5] * 3, up]
+    assert pol.predict(obs[1])[0].tolist() == up and pol.predict(obs[0])[0].tolist() == [0.5] * 3
+    assert (pol.train_seed, pol.name) == (7, "ones,recover_nis=10")
+    with pytest.raises(ConfigError, match="does not set gamma$"):
+        RecoverPolicy(_Halves(), 10.0, ("chi2_threshold", "q_max_ratio"))
+
+
+def test_recovery_on_the_best_constant_is_the_constant_until_the_filter_is_lost(tmp_path, tiny_env_config):
+    """``best_constant,recover_nis=R``: with R so large that the slow NIS never reaches it, the same
+    episodes as ``best_constant``. A 300 deg/h gyro-bias step after the 4000-s start-up hold leaves
+    the constant 43-51 deg off; R = 3 fires on it, and gamma 1 without R scaling brings both
+    episodes back to about 6 deg (measured when this test was written)."""
+    from raukf_gym.cli import main as cli_main
+
+    step = {"kind": "gyro_bias_step", "axis": "y", "t_start_s": 4100.0, "duration_s": 1900.0, "size": 300.0}
+    suite = {"env_config": tiny_env_config, "seeds": 2, "base_seed": 1500000,
+             "scenarios": [{"name": "step", "duration_s": 6000.0, "randomize": None, "faults": [step]}]}  # fmt: skip
+    (tmp_path / "suite.yaml").write_text(yaml.safe_dump(suite))
+    out = tmp_path / "eval"
+    specs = ["best_constant", "best_constant,recover_nis=1e6", "best_constant,recover_nis=3"]
+    assert cli_main(["evaluate", "--suite", str(tmp_path / "suite.yaml"), "--policies", *specs, "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    by = {}
+    for r in csv.DictReader(open(out / "runs.csv")):
+        by.setdefault(r["policy"], []).append(float(r["attitude_rmse_deg"]))
+    assert by["best_constant,recover_nis=1e6"] == by["best_constant"]
+    assert min(by["best_constant"]) > 30.0 and max(by["best_constant,recover_nis=3"]) < 10.0, by
 
 
 def test_a_fallback_policy_is_evaluated_beside_its_model(tmp_path, trained_run, tiny_env_config):
