@@ -77,8 +77,6 @@ LOST_RULES: list[tuple[str, dict, float]] = [
     ("lost rule: gamma 1, threshold 1000 while NIS > 3 x healthy for 300 s", {"gamma": 1.0, "chi2_threshold": 1000.0}, -300.0),
     ("lost rule: gamma 1, threshold 1000 while NIS > 3 x healthy for 100 s", {"gamma": 1.0, "chi2_threshold": 1000.0}, -100.0),
 ]
-LOST_GATE_RMS = 0.3  # |log10 RMS of the field-magnitude residual| below this (2 x) counts as a healthy magnetometer
-LOST_GATE_MEAN = 2.0  # and |its mean| below this
 #: (label, changes to the best constant from the true onset on, for this long [s])
 CLAIRVOYANT: list[tuple[str, dict, float]] = [
     ("at the onset: gamma 0.3 for 1000 s", {"gamma": 0.3}, 1000.0),
@@ -143,11 +141,13 @@ class LostRule:
     """The best constant, with ``changes`` while the filter looks lost and the magnetometer looks
     healthy: the slow mean NIS at least ``trigger`` x healthy (``trigger`` > 0), or the interval
     mean NIS above 3 x healthy for ``-trigger`` seconds (``trigger`` < 0; entry ``anomaly_time``),
-    and the field-magnitude residual (attitude-independent) near its healthy values. Observations
-    only; SB3's predict signature."""
+    and the field-magnitude residual (attitude-independent) near its healthy values, the gate of
+    ``raukf_gym.evaluation.RecoverPolicy`` (``,recover_nis=R``: the slow-NIS rule in a campaign).
+    Observations only; SB3's predict signature."""
 
     def __init__(self, env_cfg, values: dict, changes: dict, trigger: float):
         from raukf_gym.envs.layout import ANOMALY_DECADES, ANOMALY_SCALE_S, O_ANOMALY, O_NIS_SLOW, O_R_MEAN, O_R_RMS
+        from raukf_gym.evaluation import RecoverPolicy
         from raukf_gym.policies import ConstantPolicy
 
         self.variant = "raukf"
@@ -158,11 +158,12 @@ class LostRule:
         else:
             self._i, self._level = O_ANOMALY, math.log10(1.0 - trigger / ANOMALY_SCALE_S) / ANOMALY_DECADES
         self._i_rms, self._i_mean = O_R_RMS, O_R_MEAN
+        self._gate_rms, self._gate_mean = RecoverPolicy.RMS_GATE, RecoverPolicy.MEAN_GATE
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         obs = np.asarray(observation)
         batch = obs.reshape(1, -1) if obs.ndim == 1 else obs
-        healthy_mag = (np.abs(batch[:, self._i_rms]) < LOST_GATE_RMS) & (np.abs(batch[:, self._i_mean]) < LOST_GATE_MEAN)
+        healthy_mag = (np.abs(batch[:, self._i_rms]) < self._gate_rms) & (np.abs(batch[:, self._i_mean]) < self._gate_mean)
         on = (batch[:, self._i] >= self._level) & healthy_mag
         a = np.where(on[:, None], self._on[None], self._off[None]).astype(np.float32)
         return (a[0] if obs.ndim == 1 else a), state
