@@ -197,74 +197,28 @@ class LearnedPolicy:
         return self.model.predict(self.normalize(np.asarray(observation, dtype=np.float32)), state=state, episode_start=episode_start, deterministic=deterministic)
 
 
-class FallbackPolicy:
-    """A learned policy that hands control back to action 0 (the setting it was trained around,
-    e.g. the best constant) on every interval where the filter's own innovations say it is lost:
-    the observation's slow mean NIS (``nis_mean_slow``: log10(mean NIS / 3) low-passed with a
-    1000-s time constant) at or above ``log10(nis_ratio)``. The rule reads only the observation,
-    never truth. It is the baseline fallback of safe policy improvement (Laroche et al., ICML 2019)
-    applied to a filter that has been far from the truth for a long time, where the learner's
-    settings are the least trusted. Written ``model:RUN_DIR[@best],fallback_nis=R``; tried on the
-    validation suite and not kept (results/README.md)."""
+class _GuardedPolicy:
+    """A policy with a guard on its action: on every row of a batch of observations that
+    :meth:`mask` selects, the entries ``_cols`` (every entry when None) take ``_value``. The guard
+    reads the observation only, never truth; its trigger is the slow mean NIS (``nis_mean_slow``:
+    log10(mean NIS / 3) low-passed with a 1000-s time constant, the newest frame's entry also when
+    frames are stacked) at or above ``log10(nis_ratio)``. Subclasses set ``option`` (the spec's
+    option name) and :meth:`mask`."""
 
-    def __init__(self, learned: LearnedPolicy, nis_ratio: float):
+    option = ""
+    _cols: list[int] | None = None
+    _value = 0.0
+
+    def __init__(self, inner, nis_ratio: float):
         from raukf_gym.envs.layout import O_NIS_SLOW
 
-        self.learned = learned
-        self.nis_ratio = float(nis_ratio)
-        self._obs_index = O_NIS_SLOW  # the newest frame's entry, also when frames are stacked
-        self._threshold = math.log10(self.nis_ratio)
-        self.variant = learned.variant
-        self.train_seed = learned.train_seed
-        self.name = f"{learned.name},fallback_nis={self.nis_ratio:g}"
-
-    def adapt_env(self, env_cfg: EnvConfig) -> EnvConfig:
-        return self.learned.adapt_env(env_cfg)
-
-    def check_spaces(self, env_cfg: EnvConfig, spec: str) -> None:
-        self.learned.check_spaces(env_cfg, spec)
-
-    def fallback_mask(self, observation) -> np.ndarray:
-        """Which rows of a batch of observations hand control to action 0."""
-        obs = np.atleast_2d(np.asarray(observation, dtype=np.float32))
-        return obs[:, self._obs_index] >= self._threshold
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        action, state = self.learned.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
-        rows = np.array(np.atleast_2d(action), dtype=np.float32)  # a copy; one row for a single observation
-        rows[self.fallback_mask(observation)] = 0.0
-        return rows.reshape(np.shape(action)), state
-
-
-class RecoverPolicy:
-    """A policy whose gamma and chi2_threshold go to the top of their action ranges (+1: gamma 1
-    and threshold 1000 in the shipped ranges, the fastest Q adaptation and no R scaling) on every
-    interval where the filter looks lost while the magnetometer looks healthy: the observation's
-    slow mean NIS (``nis_mean_slow``) at or above ``log10(nis_ratio)``, and the field-magnitude
-    residual, which does not depend on the attitude, near its healthy values (``mag_residual_rms``
-    within a factor of 2 of healthy, ``|mag_residual_mean|`` < 2). A lost attitude with a healthy
-    magnetometer is what a large gyro-bias step leaves behind; R scaling then discards the very
-    measurements that would pull the filter back (the clairvoyant switch of
-    results/suite_headroom.md). Reads the observation only. Written ``,recover_nis=R`` after a
-    ``model:`` or ``best_constant`` spec; tried on the validation suite (results/README.md)."""
-
-    RMS_GATE = 0.3  # |log10 RMS of the field-magnitude residual| below this: within 2 x of healthy
-    MEAN_GATE = 2.0  # |mean normalised field-magnitude residual| below this
-
-    def __init__(self, inner, nis_ratio: float, action_names: Sequence[str]):
-        from raukf_gym.envs.layout import O_NIS_SLOW, O_R_MEAN, O_R_RMS
-
-        missing = [n for n in ("gamma", "chi2_threshold") if n not in action_names]
-        if missing:
-            raise ConfigError(f"recover_nis needs a policy that sets gamma and chi2_threshold; this one does not set {', '.join(missing)}")
         self.inner = inner
         self.nis_ratio = float(nis_ratio)
-        self._cols = [list(action_names).index(n) for n in ("gamma", "chi2_threshold")]
-        self._i_slow, self._i_rms, self._i_mean = O_NIS_SLOW, O_R_RMS, O_R_MEAN  # the newest frame's entries
+        self._i_slow = O_NIS_SLOW
         self._threshold = math.log10(self.nis_ratio)
         self.variant = inner.variant
         self.train_seed = getattr(inner, "train_seed", None)
-        self.name = f"{inner.name},recover_nis={self.nis_ratio:g}"
+        self.name = f"{inner.name},{self.option}={self.nis_ratio:g}"
 
     def adapt_env(self, env_cfg: EnvConfig) -> EnvConfig:
         return self.inner.adapt_env(env_cfg) if hasattr(self.inner, "adapt_env") else env_cfg
@@ -273,18 +227,68 @@ class RecoverPolicy:
         if hasattr(self.inner, "check_spaces"):
             self.inner.check_spaces(env_cfg, spec)
 
-    def recover_mask(self, observation) -> np.ndarray:
-        """Which rows of a batch of observations take the recovery settings."""
-        obs = np.atleast_2d(np.asarray(observation, dtype=np.float32))
-        lost = obs[:, self._i_slow] >= self._threshold
-        magnetometer_healthy = (np.abs(obs[:, self._i_rms]) < self.RMS_GATE) & (np.abs(obs[:, self._i_mean]) < self.MEAN_GATE)
-        return lost & magnetometer_healthy
+    def lost(self, obs: np.ndarray) -> np.ndarray:
+        """Rows of a 2-D batch whose slow mean NIS is at or above the trigger."""
+        return obs[:, self._i_slow] >= self._threshold
+
+    def mask(self, observation) -> np.ndarray:
+        raise NotImplementedError
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         action, state = self.inner.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
         rows = np.array(np.atleast_2d(action), dtype=np.float32)  # a copy; one row for a single observation
-        rows[np.ix_(self.recover_mask(observation), self._cols)] = 1.0
+        cols = self._cols if self._cols is not None else list(range(rows.shape[1]))
+        rows[np.ix_(self.mask(observation), cols)] = self._value
         return rows.reshape(np.shape(action)), state
+
+
+class FallbackPolicy(_GuardedPolicy):
+    """A learned policy that hands control back to action 0 (the setting it was trained around,
+    e.g. the best constant) on every interval where the filter's own innovations say it is lost:
+    the slow mean NIS at or above ``log10(nis_ratio)``. It is the baseline fallback of safe policy
+    improvement (Laroche et al., ICML 2019) applied to a filter that has been far from the truth for
+    a long time, where the learner's settings are the least trusted. Written
+    ``model:RUN_DIR[@best],fallback_nis=R``; tried on the validation suite and not kept
+    (results/README.md)."""
+
+    option = "fallback_nis"
+
+    def mask(self, observation) -> np.ndarray:
+        """Which rows of a batch of observations hand control to action 0."""
+        return self.lost(np.atleast_2d(np.asarray(observation, dtype=np.float32)))
+
+
+class RecoverPolicy(_GuardedPolicy):
+    """A policy whose gamma and chi2_threshold go to the top of their action ranges (+1: gamma 1
+    and threshold 1000 in the shipped ranges, the fastest Q adaptation and no R scaling) on every
+    interval where the filter looks lost while the magnetometer looks healthy: the slow mean NIS at
+    or above ``log10(nis_ratio)``, and the field-magnitude residual, which does not depend on the
+    attitude, near its healthy values (``mag_residual_rms`` within a factor of 2 of healthy,
+    ``|mag_residual_mean|`` < 2). A lost attitude with a healthy magnetometer is what a large
+    gyro-bias step leaves behind; R scaling then discards the very measurements that would pull the
+    filter back (the clairvoyant switch of results/suite_headroom.md). Written ``,recover_nis=R``
+    after a ``model:`` or ``best_constant`` spec; tried on the validation suite (results/README.md)."""
+
+    option = "recover_nis"
+    _value = 1.0
+    RMS_GATE = 0.3  # |log10 RMS of the field-magnitude residual| below this: within 2 x of healthy
+    MEAN_GATE = 2.0  # |mean normalised field-magnitude residual| below this
+
+    def __init__(self, inner, nis_ratio: float, action_names: Sequence[str]):
+        from raukf_gym.envs.layout import O_R_MEAN, O_R_RMS
+
+        missing = [n for n in ("gamma", "chi2_threshold") if n not in action_names]
+        if missing:
+            raise ConfigError(f"recover_nis needs a policy that sets gamma and chi2_threshold; this one does not set {', '.join(missing)}")
+        super().__init__(inner, nis_ratio)
+        self._cols = [list(action_names).index(n) for n in ("gamma", "chi2_threshold")]
+        self._i_rms, self._i_mean = O_R_RMS, O_R_MEAN
+
+    def mask(self, observation) -> np.ndarray:
+        """Which rows of a batch of observations take the recovery settings."""
+        obs = np.atleast_2d(np.asarray(observation, dtype=np.float32))
+        magnetometer_healthy = (np.abs(obs[:, self._i_rms]) < self.RMS_GATE) & (np.abs(obs[:, self._i_mean]) < self.MEAN_GATE)
+        return self.lost(obs) & magnetometer_healthy
 
 
 #: options after a ``model:`` spec's run directory (``model:RUN_DIR[@best],fallback_nis=R``) or
