@@ -70,12 +70,13 @@ RULES: list[tuple[str, float, float, float]] = [
     ("rule: gamma 0.3 while z_100 > 10 or < 1000 s after a detection", 0.3, 1000.0, 10.0),
     ("rule: gamma 1 while z_100 > 8 or < 1000 s after a detection", 1.0, 1000.0, 8.0),
 ]
-#: (label, changes to the best constant while on, on while the slow mean NIS is at least this many times
-#: healthy (> 0) or the interval mean NIS has stayed above 3 x healthy for minus this many seconds (< 0))
-LOST_RULES: list[tuple[str, dict, float]] = [
-    ("lost rule: gamma 1, threshold 1000 while slow NIS > 10 x healthy", {"gamma": 1.0, "chi2_threshold": 1000.0}, 10.0),
-    ("lost rule: gamma 1, threshold 1000 while NIS > 3 x healthy for 300 s", {"gamma": 1.0, "chi2_threshold": 1000.0}, -300.0),
-    ("lost rule: gamma 1, threshold 1000 while NIS > 3 x healthy for 100 s", {"gamma": 1.0, "chi2_threshold": 1000.0}, -100.0),
+#: (label, trigger): gamma 1 and threshold 1000 while the slow mean NIS is at least trigger x healthy
+#: (> 0) or the interval mean NIS has stayed above 3 x healthy for -trigger seconds (< 0), and the field
+#: magnitude looks healthy (``lost_rule_gates.GatedRecovery`` with its "magnitude" gate)
+LOST_RULES: list[tuple[str, float]] = [
+    ("lost rule: gamma 1, threshold 1000 while slow NIS > 10 x healthy", 10.0),
+    ("lost rule: gamma 1, threshold 1000 while NIS > 3 x healthy for 300 s", -300.0),
+    ("lost rule: gamma 1, threshold 1000 while NIS > 3 x healthy for 100 s", -100.0),
 ]
 #: (label, changes to the best constant from the true onset on, for this long [s])
 CLAIRVOYANT: list[tuple[str, dict, float]] = [
@@ -133,38 +134,6 @@ class GammaRule:
         obs = np.asarray(observation)
         batch = obs.reshape(1, -1) if obs.ndim == 1 else obs
         on = (batch[:, self._i_z] > self._z_on) | (batch[:, self._i_since] < self._since_on)
-        a = np.where(on[:, None], self._on[None], self._off[None]).astype(np.float32)
-        return (a[0] if obs.ndim == 1 else a), state
-
-
-class LostRule:
-    """The best constant, with ``changes`` while the filter looks lost and the magnetometer looks
-    healthy: the slow mean NIS at least ``trigger`` x healthy (``trigger`` > 0), or the interval
-    mean NIS above 3 x healthy for ``-trigger`` seconds (``trigger`` < 0; entry ``anomaly_time``),
-    and the field-magnitude residual (attitude-independent) near its healthy values, the gate of
-    ``raukf_gym.evaluation.RecoverPolicy`` (``,recover_nis=R``: the slow-NIS rule in a campaign).
-    Observations only; SB3's predict signature."""
-
-    def __init__(self, env_cfg, values: dict, changes: dict, trigger: float):
-        from raukf_gym.envs.layout import ANOMALY_DECADES, ANOMALY_SCALE_S, O_ANOMALY, O_NIS_SLOW, O_R_MEAN, O_R_RMS
-        from raukf_gym.evaluation import RecoverPolicy
-        from raukf_gym.policies import ConstantPolicy
-
-        self.variant = "raukf"
-        self._off = ConstantPolicy(env_cfg=env_cfg, **values)._a
-        self._on = ConstantPolicy(env_cfg=env_cfg, **{**values, **changes})._a
-        if trigger > 0:
-            self._i, self._level = O_NIS_SLOW, math.log10(trigger)
-        else:
-            self._i, self._level = O_ANOMALY, math.log10(1.0 - trigger / ANOMALY_SCALE_S) / ANOMALY_DECADES
-        self._i_rms, self._i_mean = O_R_RMS, O_R_MEAN
-        self._gate_rms, self._gate_mean = RecoverPolicy.RMS_GATE, RecoverPolicy.MEAN_GATE
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        obs = np.asarray(observation)
-        batch = obs.reshape(1, -1) if obs.ndim == 1 else obs
-        healthy_mag = (np.abs(batch[:, self._i_rms]) < self._gate_rms) & (np.abs(batch[:, self._i_mean]) < self._gate_mean)
-        on = (batch[:, self._i] >= self._level) & healthy_mag
         a = np.where(on[:, None], self._on[None], self._off[None]).astype(np.float32)
         return (a[0] if obs.ndim == 1 else a), state
 
@@ -244,10 +213,12 @@ def run_case(label: str, scenario: str, seeds: int, dev: bool = False, shared: b
         def make(env_cfg):
             return GammaRule(env_cfg, values, g, w, z)
     elif label in lost_rules:
-        _, changes, trigger = lost_rules[label]
+        from lost_rule_gates import GatedRecovery
+
+        trigger = lost_rules[label][1]
 
         def make(env_cfg):
-            return LostRule(env_cfg, values, changes, trigger)
+            return GatedRecovery(env_cfg, values, trigger, "magnitude")
     elif const[label][1] is not None:
         def make(env_cfg):
             return make_policy(const[label][1], env_cfg)

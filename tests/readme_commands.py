@@ -44,6 +44,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/detection_bound.py": ["--quick"],
         "benchmarks/simd_prototype.py": ["--quick"],
         "benchmarks/suite_headroom.py": ["--quick"],
+        "benchmarks/lost_rule_gates.py": ["--quick"],
         "benchmarks/target_resolution.py": ["--reps", "200"],
     }
     if cmd in scripts:

@@ -1,0 +1,144 @@
+"""Lost-state rules on development seeds: which trigger and which magnetometer gate let gamma 1
+without R scaling help after a large gyro-bias step without firing on healthy episodes or during
+magnetometer faults.
+
+    python benchmarks/lost_rule_gates.py      # -> results/lost_rule_gates.md (about 6 minutes on 2 cores)
+
+Every case is the tuned best constant (``results/tuning/best_constant.json``) with gamma 1 and
+threshold 1000 while its trigger and gate hold (observations only):
+- trigger: the slow mean NIS at least R x healthy, or the interval mean NIS above 3 x healthy for
+  100 or 300 s (``anomaly_time``);
+- gate: none; the field magnitude healthy (the gate of ``raukf_gym.evaluation.RecoverPolicy``,
+  ``,recover_nis=R``); that and the interval's magnetometer-bias movement small
+  (``mag_bias_move``); that and no measurement-fault lockout of the process-fault detector
+  (``pf_locked`` = 0).
+
+Development seeds only (9000 + 100 k + i for the validation suite's scenario k, as
+``suite_headroom.py``'s): no suite, training stream or tuning uses them. Mean attitude RMSE [deg]
+over each scenario's window; lost runs count as every evaluation counts them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+BEST = os.path.join(REPO, "results", "tuning", "best_constant.json")
+SUITE = os.path.join(REPO, "configs", "scenarios", "validation.yaml")
+DEV_BASE_SEED, DEV_STRIDE = 9000, 100  # suite_headroom.py's development seeds
+SCENARIOS = ("train_like_nominal", "r_mismatch", "gyro_bias_step", "gyro_bias_ramp", "mag_scale_fault", "unseen_dropout_and_zero",
+             "large_gyro_bias_step", "large_bias_step")  # fmt: skip
+RECOVERY = {"gamma": 1.0, "chi2_threshold": 1000.0}
+#: (label, trigger: R > 0 for the slow NIS at R x healthy, -T for the interval NIS above 3 x healthy for T s, gate)
+CASES: list[tuple[str, float | None, str]] = [
+    ("best constant", None, ""),
+    ("slow NIS > 10 x, no gate", 10.0, "none"),
+    ("slow NIS > 10 x, field magnitude", 10.0, "magnitude"),
+    ("slow NIS > 10 x, magnitude + bias movement < 0.3", 10.0, "magnitude+bias_move_0.3"),
+    ("slow NIS > 10 x, magnitude + bias movement < 0.15", 10.0, "magnitude+bias_move_0.15"),
+    ("slow NIS > 10 x, magnitude + no lockout", 10.0, "magnitude+unlocked"),
+    ("slow NIS > 3 x, magnitude + no lockout", 3.0, "magnitude+unlocked"),
+    ("NIS > 3 x for 300 s, magnitude", -300.0, "magnitude"),
+    ("NIS > 3 x for 100 s, magnitude", -100.0, "magnitude"),
+]
+
+
+class GatedRecovery:
+    """The best constant, with gamma 1 and threshold 1000 while the trigger and the gate hold."""
+
+    def __init__(self, env_cfg, values: dict, trigger: float, gate: str):
+        from raukf_gym.envs.layout import ANOMALY_DECADES, ANOMALY_SCALE_S, OBS_INDEX
+        from raukf_gym.evaluation import RecoverPolicy
+        from raukf_gym.policies import ConstantPolicy
+
+        self.variant = "raukf"
+        self._off = ConstantPolicy(env_cfg=env_cfg, **values)._a
+        self._on = ConstantPolicy(env_cfg=env_cfg, **{**values, **RECOVERY})._a
+        if trigger > 0:
+            self._i, self._level = OBS_INDEX["nis_mean_slow"], math.log10(trigger)
+        else:
+            self._i, self._level = OBS_INDEX["anomaly_time"], math.log10(1.0 - trigger / ANOMALY_SCALE_S) / ANOMALY_DECADES
+        self._gate = gate
+        self._ix = OBS_INDEX
+        self._rms_gate, self._mean_gate = RecoverPolicy.RMS_GATE, RecoverPolicy.MEAN_GATE
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(observation)
+        b = obs.reshape(1, -1) if obs.ndim == 1 else obs
+        ix = self._ix
+        on = b[:, self._i] >= self._level
+        if self._gate.startswith("magnitude"):
+            on &= (np.abs(b[:, ix["mag_residual_rms"]]) < self._rms_gate) & (np.abs(b[:, ix["mag_residual_mean"]]) < self._mean_gate)
+        if "bias_move_" in self._gate:
+            on &= b[:, ix["mag_bias_move"]] < float(self._gate.rsplit("_", 1)[1])
+        if self._gate.endswith("unlocked"):
+            on &= b[:, ix["pf_locked"]] <= 0.0
+        a = np.where(on[:, None], self._on[None], self._off[None]).astype(np.float32)
+        return (a[0] if obs.ndim == 1 else a), state
+
+
+def run_case(label: str, scenario: str, seeds: int) -> tuple[str, str, list[float], int]:
+    from raukf_gym.evaluation import load_suite, run_scenario
+    from raukf_gym.policies import ConstantPolicy
+
+    suite = load_suite(SUITE)
+    k = [s.name for s in suite.scenarios].index(scenario)
+    values = json.load(open(BEST))["values"]
+    _, trigger, gate = next(c for c in CASES if c[0] == label)
+
+    def make(env_cfg):
+        return ConstantPolicy(env_cfg=env_cfg, **values) if trigger is None else GatedRecovery(env_cfg, values, trigger, gate)
+
+    rows = run_scenario(suite, suite.scenarios[k], make, label, [DEV_BASE_SEED + DEV_STRIDE * k + i for i in range(seeds)])
+    return label, scenario, [r["attitude_rmse_deg"] for r in rows], int(sum(r["lost"] for r in rows))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=int, default=30, help="development seeds per scenario (default: %(default)s)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default=os.path.join(REPO, "results", "lost_rule_gates.md"))
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 1 seed, 2 scenarios, 2 cases; not the benchmark")
+    args = ap.parse_args()
+    from raukf_gym.atomic import write_text_atomic
+
+    os.environ.setdefault("RAUKF_GYM_THREADS", "1")  # one process per core
+    cases, scenarios = [c[0] for c in CASES], list(SCENARIOS)
+    if args.quick:
+        cases, scenarios, args.seeds, args.workers = cases[:1] + cases[2:3], ["train_like_nominal", "large_bias_step"], 1, 1
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.workers) as pool:
+        res = [f.result() for f in [pool.submit(run_case, c, s, args.seeds) for s in scenarios for c in cases]]
+    el = time.perf_counter() - t0
+    by = {(c, s): (v, lost) for c, s, v, lost in res}
+    lines = [
+        "# Lost-state rules: triggers and magnetometer gates on development seeds",
+        "",
+        f"Made by `python benchmarks/lost_rule_gates.py{' --quick' if args.quick else ''}` on {time.strftime('%Y-%m-%d')} in {el:.0f} s. "
+        f"{args.seeds} development seeds per scenario (scenario k of `configs/scenarios/validation.yaml`: {DEV_BASE_SEED} + {DEV_STRIDE} k + i). "
+        "Each rule is the best constant with gamma 1 and threshold 1000 while its trigger and gate hold. Mean attitude RMSE [deg] "
+        "over each scenario's window; lost runs in brackets (they stay in the mean).",
+        "",
+        "| case | " + " | ".join(scenarios) + " | sum |",
+        "|---|" + "---|" * (len(scenarios) + 1),
+    ]
+    for c in cases:
+        means = [float(np.mean(by[(c, s)][0])) for s in scenarios]
+        cells = [f"{m:.4g}" + (f" ({by[(c, s)][1]})" if by[(c, s)][1] else "") for m, s in zip(means, scenarios)]
+        lines.append(f"| {c} | " + " | ".join(cells) + f" | {sum(means):.4g} |")
+    write_text_atomic(args.out, "\n".join(lines) + "\n")
+    print(f"wrote {args.out} ({el:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
