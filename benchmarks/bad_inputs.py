@@ -66,6 +66,7 @@ CASES: list[tuple[str, tuple[str, ...]]] = [
     ("evaluate --policies model:{run_dir}@best,fallback_nis=10,recover_nis=10", ("fallback_nis and recover_nis are alternatives",)),
     ("evaluate --policies best_constant,recover_nis=0.5", ("recover_nis = 0.5 is out of range", "1 < recover_nis <= 1e+06")),
     ("evaluate --policies best_constant,fallback_nis=10", ("'fallback_nis=10' is not an option", "recover_nis=R")),
+    ("evaluate --policies best_constant,recover_nis=10,recover_latched_nis=10", ("recover_nis and recover_latched_nis are alternatives",)),
     ("evaluate --policies constant:gamma=abc,chi2_threshold=3", ("gamma = 'abc' is not a number",)),
     ("evaluate --policies constant:gamma=0.1", ("needs chi2_threshold",)),
     ("evaluate --policies constant:gamma=5,chi2_threshold=3", ("gamma = 5.0 outside the action range",)),

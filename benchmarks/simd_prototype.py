@@ -20,7 +20,6 @@ import os
 import platform
 import sys
 import time
-from collections import namedtuple
 
 import numpy as np
 from numba import njit
@@ -29,11 +28,11 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
 from benchmarks.perf_report import update_section  # noqa: E402
+from benchmarks.simd_workspace import Work  # noqa: E402  (importable, so numba's cache finds it)
 from raukf_gym.quaternion import GRP_A, GRP_F  # noqa: E402
 
 N, NP = 9, 19  # states, sigma points
 
-Work = namedtuple("Work", "M L chi qs D Dw Pm ys DY Pyy Pxy K xm ym ck inv acc sv")
 
 
 @njit(cache=True, inline="always")

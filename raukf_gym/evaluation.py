@@ -197,6 +197,17 @@ class LearnedPolicy:
         return self.model.predict(self.normalize(np.asarray(observation, dtype=np.float32)), state=state, episode_start=episode_start, deterministic=deterministic)
 
 
+def latch_faulty(faulty: np.ndarray | None, healthy: np.ndarray, triggered: np.ndarray, episode_start=None) -> np.ndarray:
+    """Per row of a batch: has the magnetometer looked faulty on any interval since the trigger was
+    last off (``faulty`` the previous interval's answer, None or a new batch size: none yet)? Rows
+    at ``episode_start`` start afresh."""
+    if faulty is None or faulty.shape[0] != healthy.shape[0]:
+        faulty = np.zeros(healthy.shape[0], bool)
+    if episode_start is not None:
+        faulty = faulty & ~np.asarray(episode_start, bool).reshape(-1)
+    return ~healthy | (faulty & triggered)
+
+
 class _GuardedPolicy:
     """A policy with a guard on its action: on every row of a batch of observations that
     :meth:`mask` selects, the entries ``_cols`` (every entry when None) take ``_value``. The guard
@@ -231,14 +242,14 @@ class _GuardedPolicy:
         """Rows of a 2-D batch whose slow mean NIS is at or above the trigger."""
         return obs[:, self._i_slow] >= self._threshold
 
-    def mask(self, observation) -> np.ndarray:
+    def mask(self, observation, episode_start=None) -> np.ndarray:
         raise NotImplementedError
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         action, state = self.inner.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
         rows = np.array(np.atleast_2d(action), dtype=np.float32)  # a copy; one row for a single observation
         cols = self._cols if self._cols is not None else list(range(rows.shape[1]))
-        rows[np.ix_(self.mask(observation), cols)] = self._value
+        rows[np.ix_(self.mask(observation, episode_start), cols)] = self._value
         return rows.reshape(np.shape(action)), state
 
 
@@ -253,7 +264,7 @@ class FallbackPolicy(_GuardedPolicy):
 
     option = "fallback_nis"
 
-    def mask(self, observation) -> np.ndarray:
+    def mask(self, observation, episode_start=None) -> np.ndarray:
         """Which rows of a batch of observations hand control to action 0."""
         return self.lost(np.atleast_2d(np.asarray(observation, dtype=np.float32)))
 
@@ -267,34 +278,48 @@ class RecoverPolicy(_GuardedPolicy):
     ``|mag_residual_mean|`` < 2). A lost attitude with a healthy magnetometer is what a large
     gyro-bias step leaves behind; R scaling then discards the very measurements that would pull the
     filter back (the clairvoyant switch of results/suite_headroom.md). Written ``,recover_nis=R``
-    after a ``model:`` or ``best_constant`` spec; tried on the validation suite (results/README.md)."""
+    after a ``model:`` or ``best_constant`` spec; tried on the validation suite (results/README.md).
+
+    ``latched=True`` (``,recover_latched_nis=R``): the magnetometer must have looked healthy on
+    every interval since the filter was last below the trigger, not only on the current one. A
+    magnetometer fault shows in the field magnitude at its onset, before the slow NIS rises; once
+    the filter has absorbed part of the bias the magnitude can look healthy again while the NIS is
+    still high, and the gate of the current interval alone then drops R scaling in the middle of
+    the fault. The latch is kept per row of the batch and cleared at ``episode_start``."""
 
     option = "recover_nis"
     _value = 1.0
     RMS_GATE = 0.3  # |log10 RMS of the field-magnitude residual| below this: within 2 x of healthy
     MEAN_GATE = 2.0  # |mean normalised field-magnitude residual| below this
 
-    def __init__(self, inner, nis_ratio: float, action_names: Sequence[str]):
+    def __init__(self, inner, nis_ratio: float, action_names: Sequence[str], latched: bool = False):
         from raukf_gym.envs.layout import O_R_MEAN, O_R_RMS
 
+        self.option = "recover_latched_nis" if latched else "recover_nis"
         missing = [n for n in ("gamma", "chi2_threshold") if n not in action_names]
         if missing:
-            raise ConfigError(f"recover_nis needs a policy that sets gamma and chi2_threshold; this one does not set {', '.join(missing)}")
+            raise ConfigError(f"{self.option} needs a policy that sets gamma and chi2_threshold; this one does not set {', '.join(missing)}")
         super().__init__(inner, nis_ratio)
         self._cols = [list(action_names).index(n) for n in ("gamma", "chi2_threshold")]
         self._i_rms, self._i_mean = O_R_RMS, O_R_MEAN
+        self.latched = bool(latched)
+        self._faulty_since_healthy: np.ndarray | None = None  # per row, latched gate only
 
-    def mask(self, observation) -> np.ndarray:
+    def mask(self, observation, episode_start=None) -> np.ndarray:
         """Which rows of a batch of observations take the recovery settings."""
         obs = np.atleast_2d(np.asarray(observation, dtype=np.float32))
         magnetometer_healthy = (np.abs(obs[:, self._i_rms]) < self.RMS_GATE) & (np.abs(obs[:, self._i_mean]) < self.MEAN_GATE)
-        return self.lost(obs) & magnetometer_healthy
+        lost = self.lost(obs)
+        if not self.latched:
+            return lost & magnetometer_healthy
+        self._faulty_since_healthy = faulty = latch_faulty(self._faulty_since_healthy, magnetometer_healthy, lost, episode_start)
+        return lost & ~faulty
 
 
 #: options after a ``model:`` spec's run directory (``model:RUN_DIR[@best],fallback_nis=R``) or
 #: after ``best_constant[:FILE]`` (recover_nis only): (low, high], low excluded
-MODEL_OPTIONS = {"fallback_nis": (1.0, 1e6), "recover_nis": (1.0, 1e6)}
-CONSTANT_OPTIONS = ("recover_nis",)
+MODEL_OPTIONS = {"fallback_nis": (1.0, 1e6), "recover_nis": (1.0, 1e6), "recover_latched_nis": (1.0, 1e6)}
+CONSTANT_OPTIONS = ("recover_nis", "recover_latched_nis")
 
 
 def _allowed_options(names: Sequence[str]) -> str:
@@ -317,13 +342,13 @@ def _parse_options(spec: str, parts: Sequence[str], names: Sequence[str]) -> dic
         if not (lo < x <= hi):
             raise ConfigError(f"policy {spec!r}: {k} = {v.strip()} is out of range: allowed {lo:g} < {k} <= {hi:g}")
         options[k] = x
-    if "fallback_nis" in options and "recover_nis" in options:
-        raise ConfigError(f"policy {spec!r}: fallback_nis and recover_nis are alternatives; give one")
+    if len(options) > 1:
+        raise ConfigError(f"policy {spec!r}: {' and '.join(options)} are alternatives; give one")
     return options
 
 
 def split_model_spec(spec: str) -> tuple[str, str, dict[str, float]]:
-    """``model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R]`` -> (run directory, ``""`` or
+    """``model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R]`` -> (run directory, ``""`` or
     ``"best"``, options). The directory is returned as written; a malformed spec raises a one-line
     ConfigError."""
     body, *opts = spec.split(":", 1)[1].split(",")
@@ -336,7 +361,7 @@ def split_model_spec(spec: str) -> tuple[str, str, dict[str, float]]:
 
 
 def split_constant_spec(spec: str) -> tuple[str, dict[str, float]]:
-    """``best_constant[:FILE][,recover_nis=R]`` -> (the file or ``""``, options)."""
+    """``best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R]`` -> (the file or ``""``, options)."""
     body, *opts = spec.split(",")
     return (body.split(":", 1)[1] if ":" in body else ""), _parse_options(spec, opts, CONSTANT_OPTIONS)
 
@@ -382,7 +407,8 @@ def run_dirs_of(path: str) -> list[str]:
 POLICY_SPECS = (
     "paper, ukf, q_only, r_only, oracle, process_fault, random, "
     "constant:gamma=G,chi2_threshold=T[,mu=M,pf_threshold=Z,pf_cap_deg_h=C,pf_refractory_s=S,q_max_ratio=R], "
-    "best_constant[:FILE][,recover_nis=R], model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R]"
+    "best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R], "
+    "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R]"
 )
 
 
@@ -409,16 +435,21 @@ def _constant_kwargs(spec: str) -> dict[str, float]:
     return kw
 
 
-def _recover(spec: str, policy, nis_ratio: float, action_names: Sequence[str]) -> RecoverPolicy:
+def _recover(spec: str, policy, options: dict[str, float], action_names: Sequence[str]):
+    """``policy`` inside a :class:`RecoverPolicy` if ``options`` asks for one, else ``policy``."""
+    latched = "recover_latched_nis" in options
+    if not latched and "recover_nis" not in options:
+        return policy
     try:
-        return RecoverPolicy(policy, nis_ratio, action_names)
+        return RecoverPolicy(policy, options["recover_latched_nis" if latched else "recover_nis"], action_names, latched=latched)
     except ConfigError as exc:
         raise ConfigError(f"policy {spec!r}: {exc}") from None
 
 
 def policy_from_spec(spec: str, env_cfg: EnvConfig):
     """``paper | ukf | q_only | r_only | oracle | random | constant:gamma=G,chi2_threshold=T
-    | best_constant[:PATH][,recover_nis=R] | model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R]``
+    | best_constant[:PATH][,recover_nis=R | ,recover_latched_nis=R]
+    | model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R]``
     (``@best``: the run's held-out-selected model; the options: :class:`FallbackPolicy`, :class:`RecoverPolicy`).
 
     Every malformed spec raises :class:`ConfigError` naming it and the allowed forms."""
@@ -439,9 +470,7 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
         pol.check_spaces(env_cfg, spec)
         if "fallback_nis" in options:
             return FallbackPolicy(pol, options["fallback_nis"])
-        if "recover_nis" in options:
-            return _recover(spec, pol, options["recover_nis"], pol.adapt_env(env_cfg).action.learned())
-        return pol
+        return _recover(spec, pol, options, pol.adapt_env(env_cfg).action.learned())
     if spec == "best_constant" or spec.startswith(("best_constant:", "best_constant,")):
         path, options = split_constant_spec(spec)
         path = path or DEFAULT_BEST_CONSTANT
@@ -459,7 +488,7 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
         except (ValueError, TypeError) as exc:
             raise ConfigError(f"policy {spec!r}: {exc}") from None
         p.name = "best_constant"
-        return _recover(spec, p, options["recover_nis"], env_cfg.action.learned()) if "recover_nis" in options else p
+        return _recover(spec, p, options, env_cfg.action.learned())
     if spec.startswith("constant:"):
         kw = _constant_kwargs(spec)
         try:

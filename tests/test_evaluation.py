@@ -264,11 +264,40 @@ def test_recovery_raises_gamma_and_threshold_where_lost_with_a_healthy_magnetome
         RecoverPolicy(_Halves(), 10.0, ("chi2_threshold", "q_max_ratio"))
 
 
+def test_latched_recovery_waits_for_a_healthy_filter_after_a_faulty_magnetometer():
+    """``latched=True``, two rows over seven intervals by hand: (lost, magnetometer healthy) ->
+    recovery. Row 0: a faulty field magnitude before the trigger keeps the recovery off through
+    the lost stretch, until the filter is below the trigger once (interval 4). Row 1: recovering,
+    a faulty interval stops it for the rest of the stretch; ``episode_start`` clears the latch."""
+    from raukf_gym.envs.layout import N_OBS, O_NIS_SLOW, O_R_MEAN
+    from raukf_gym.evaluation import RecoverPolicy
+
+    class _Halves(_Ones):
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return np.full(np.shape(observation)[:-1] + (3,), 0.5, np.float32), None
+
+    pol = RecoverPolicy(_Halves(), nis_ratio=10.0, action_names=("gamma", "chi2_threshold", "q_max_ratio"), latched=True)
+    lost = [[0, 0, 1, 1, 0, 1, 1], [1, 1, 1, 1, 1, 1, 1]]
+    faulty = [[0, 1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0, 0]]
+    start = [[1, 0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0, 1, 0]]
+    recovering = []
+    for k in range(7):
+        obs = np.zeros((2, N_OBS), np.float32)
+        obs[:, O_NIS_SLOW] = [2.0 * lost[r][k] for r in range(2)]
+        obs[:, O_R_MEAN] = [5.0 * faulty[r][k] for r in range(2)]
+        action, _ = pol.predict(obs, episode_start=np.array([start[0][k], start[1][k]], bool))
+        recovering.append([bool(a[0] == 1.0 and a[1] == 1.0) for a in action])
+        assert all(a[2] == 0.5 and a[0] == a[1] for a in action)  # the third entry is the policy's
+    assert [r[0] for r in recovering] == [False, False, False, False, False, True, True]
+    assert [r[1] for r in recovering] == [True, False, False, False, False, True, True]
+    assert pol.name == "ones,recover_latched_nis=10"
+
+
 def test_recovery_on_the_best_constant_is_the_constant_until_the_filter_is_lost(tmp_path, tiny_env_config):
     """``best_constant,recover_nis=R``: with R so large that the slow NIS never reaches it, the same
     episodes as ``best_constant``. A 300 deg/h gyro-bias step after the 4000-s start-up hold leaves
     the constant 43-51 deg off; R = 3 fires on it, and gamma 1 without R scaling brings both
-    episodes back to about 6 deg (measured when this test was written)."""
+    episodes back to about 6 deg (measured when this test was written), with the latched gate too."""
     from raukf_gym.cli import main as cli_main
 
     step = {"kind": "gyro_bias_step", "axis": "y", "t_start_s": 4100.0, "duration_s": 1900.0, "size": 300.0}
@@ -276,13 +305,14 @@ def test_recovery_on_the_best_constant_is_the_constant_until_the_filter_is_lost(
              "scenarios": [{"name": "step", "duration_s": 6000.0, "randomize": None, "faults": [step]}]}  # fmt: skip
     (tmp_path / "suite.yaml").write_text(yaml.safe_dump(suite))
     out = tmp_path / "eval"
-    specs = ["best_constant", "best_constant,recover_nis=1e6", "best_constant,recover_nis=3"]
+    specs = ["best_constant", "best_constant,recover_nis=1e6", "best_constant,recover_nis=3", "best_constant,recover_latched_nis=3"]
     assert cli_main(["evaluate", "--suite", str(tmp_path / "suite.yaml"), "--policies", *specs, "--out", str(out), "--workers", "1", "--quiet"]) == 0
     by = {}
     for r in csv.DictReader(open(out / "runs.csv")):
         by.setdefault(r["policy"], []).append(float(r["attitude_rmse_deg"]))
     assert by["best_constant,recover_nis=1e6"] == by["best_constant"]
     assert min(by["best_constant"]) > 30.0 and max(by["best_constant,recover_nis=3"]) < 10.0, by
+    assert max(by["best_constant,recover_latched_nis=3"]) < 10.0, by  # a gyro fault leaves the field magnitude healthy
 
 
 def test_a_fallback_policy_is_evaluated_beside_its_model(tmp_path, trained_run, tiny_env_config):
