@@ -62,6 +62,7 @@ CASES: list[tuple[str, tuple[str, ...]]] = [
     ("evaluate --policies model:", ("needs a run directory",)),
     ("evaluate --policies model:{run_dir}@best,fallback_nis=1", ("fallback_nis = 1 is out of range", "1 < fallback_nis <= 1e+06")),
     ("evaluate --policies model:{run_dir}@best,fallback=10", ("'fallback=10' is not an option", "fallback_nis=R")),
+    ("evaluate --policies model:{tmp}/lr=3,seed=1", ("'seed=1' is not an option", "end it with /")),
     ("evaluate --policies model:{run_dir},fallback_nis=ten", ("fallback_nis = 'ten' is not a number",)),
     ("evaluate --policies model:{run_dir}@best,fallback_nis=10,recover_nis=10", ("fallback_nis and recover_nis are alternatives",)),
     ("evaluate --policies best_constant,recover_nis=0.5", ("recover_nis = 0.5 is out of range", "1 < recover_nis <= 1e+06")),

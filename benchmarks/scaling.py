@@ -74,7 +74,7 @@ def main() -> None:
     ap.add_argument("--suite", default=os.path.join(REPO, "configs", "scenarios", "test.yaml"))
     ap.add_argument("--overhead-jobs", type=int, default=400)
     ap.add_argument("--out", default=os.path.join(REPO, "results", "scaling.md"))
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 1 seed, two policies, 40 empty jobs; the numbers are not the benchmark's")
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 1 seed, two policies, 2 workers only, 40 empty jobs; the numbers are not the benchmark's")
     a = ap.parse_args()
     policies = POLICIES
     if a.quick:
@@ -87,7 +87,7 @@ def main() -> None:
         backends = ["local"]
     rows, walls = [], {}
     for backend in backends:
-        for w in (1, 2):
+        for w in (2,) if a.quick else (1, 2):
             wall, job_s, n = eval_campaign(backend, w, a.seeds, a.suite, policies)
             walls[(backend, w)] = wall
             rows.append(f"| {backend} | {w} | {n} | {wall:.1f} | {job_s:.2f} |")

@@ -17,6 +17,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -333,7 +334,10 @@ def _parse_options(spec: str, parts: Sequence[str], names: Sequence[str]) -> dic
         k, eq, v = part.partition("=")
         k = k.strip()
         if not eq or k not in names:
-            raise ConfigError(f"policy {spec!r}: {part.strip()!r} is not an option; allowed: {_allowed_options(names)}")
+            raise ConfigError(
+                f"policy {spec!r}: {part.strip()!r} is not an option; allowed: {_allowed_options(names)} "
+                "(a path whose last comma is followed by NAME=VALUE: end it with /)"
+            )
         lo, hi = MODEL_OPTIONS[k]
         try:
             x = float(v)
@@ -347,23 +351,43 @@ def _parse_options(spec: str, parts: Sequence[str], names: Sequence[str]) -> dic
     return options
 
 
+#: one option part of a spec, NAME=VALUE (a value without "@" or "/", so no part of a path)
+_OPTION_PART = re.compile(r"\s*[A-Za-z_]\w*\s*=[^@/]*")
+
+
+def _split_options(body: str) -> tuple[str, list[str]]:
+    """``PATH[,NAME=VALUE ...]`` -> (PATH, the NAME=VALUE parts). The options are the trailing
+    comma-separated parts of that form, so a path may hold commas (``runs/lr=3,seed=1@best``);
+    only a path whose last comma is followed by NAME=VALUE alone reads as one with an option."""
+    parts = body.split(",")
+    k = len(parts)
+    while k > 1 and _OPTION_PART.fullmatch(parts[k - 1]):
+        k -= 1
+    return ",".join(parts[:k]), parts[k:]
+
+
 def split_model_spec(spec: str) -> tuple[str, str, dict[str, float]]:
     """``model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R]`` -> (run directory, ``""`` or
-    ``"best"``, options). The directory is returned as written; a malformed spec raises a one-line
-    ConfigError."""
-    body, *opts = spec.split(":", 1)[1].split(",")
-    path, at, which = body.partition("@")
+    ``"best"``, options). The directory is returned as written and may hold commas; a malformed
+    spec raises a one-line ConfigError."""
+    head, opts = _split_options(spec.split(":", 1)[1])
+    path, which = (head[: -len("@best")], "best") if head.endswith("@best") else (head, "")
+    at_tail = path.rpartition("@")[2]
+    if "@" in path and "/" not in at_tail:
+        raise ConfigError(f"policy {spec!r}: @{at_tail} is not allowed; use model:RUN_DIR (final model) or model:RUN_DIR@best")
     if not path:
         raise ConfigError(f"policy {spec!r}: needs a run directory (model:RUN_DIR or model:RUN_DIR@best)")
-    if at and which != "best":
-        raise ConfigError(f"policy {spec!r}: @{which} is not allowed; use model:RUN_DIR (final model) or model:RUN_DIR@best")
-    return path, which if at else "", _parse_options(spec, opts, tuple(MODEL_OPTIONS))
+    return path, which, _parse_options(spec, opts, tuple(MODEL_OPTIONS))
 
 
 def split_constant_spec(spec: str) -> tuple[str, dict[str, float]]:
-    """``best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R]`` -> (the file or ``""``, options)."""
-    body, *opts = spec.split(",")
-    return (body.split(":", 1)[1] if ":" in body else ""), _parse_options(spec, opts, CONSTANT_OPTIONS)
+    """``best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R]`` -> (the file or ``""``, options).
+    The file may hold commas."""
+    head, opts = _split_options(spec)
+    name, _, path = head.partition(":")
+    if name != "best_constant":
+        raise ConfigError(f"policy {spec!r}: {name.partition(',')[2]!r} is not an option; allowed: {_allowed_options(CONSTANT_OPTIONS)}")
+    return path, _parse_options(spec, opts, CONSTANT_OPTIONS)
 
 
 def _run_config(run_dir: str) -> dict:
@@ -512,8 +536,8 @@ def policy_labels(specs: Sequence[str]) -> dict[str, str]:
         if spec.startswith("model:"):
             out[spec] = "learned" if len(models) == 1 else "learned:" + os.path.basename(os.path.normpath(spec[6:]))
         elif spec.startswith("best_constant"):
-            options = spec.partition(",")[2]
-            out[spec] = "best_constant" + (f",{options}" if options else "")
+            options = _split_options(spec)[1]
+            out[spec] = ",".join(["best_constant", *options])
         else:
             out[spec] = spec
     if len(set(out.values())) != len(out):

@@ -185,12 +185,19 @@ def test_model_spec_options_by_hand():
     assert split_model_spec("model:runs/a@best,fallback_nis=30") == ("runs/a", "best", {"fallback_nis": 30.0})
     assert split_model_spec("model:runs/a,fallback_nis=1e6") == ("runs/a", "", {"fallback_nis": 1e6})
     assert split_model_spec("model:runs/a@best,recover_nis=10") == ("runs/a", "best", {"recover_nis": 10.0})
+    # a path may hold commas (and "@" inside a folder name): the options are the trailing NAME=VALUE parts
+    assert split_model_spec("model:runs/a,b") == ("runs/a,b", "", {})
+    assert split_model_spec("model:runs/a,b@best,recover_latched_nis=10") == ("runs/a,b", "best", {"recover_latched_nis": 10.0})
+    assert split_model_spec("model:runs/lr=3,seed=1@best") == ("runs/lr=3,seed=1", "best", {})
+    assert split_model_spec("model:runs/lr=3,seed=1/,fallback_nis=10") == ("runs/lr=3,seed=1/", "", {"fallback_nis": 10.0})
+    assert split_model_spec("model:/home/u@h/run@best") == ("/home/u@h/run", "best", {})
     for bad, words in [
         ("model:runs/a@best,fallback_nis=10,recover_nis=10", "alternatives; give one"),
         ("model:runs/a@best,fallback_nis=1", "out of range"),
         ("model:runs/a@best,fallback_nis=inf", "out of range"),
         ("model:runs/a@best,fallback_nis=nan", "out of range"),
         ("model:runs/a@best,nis=3", "is not an option"),
+        ("model:runs/lr=3,seed=1", "'seed=1' is not an option; .* end it with /"),
         ("model:runs/a@final,fallback_nis=3", "@final is not allowed"),
         ("model:,fallback_nis=3", "needs a run directory"),
     ]:
@@ -229,8 +236,10 @@ def test_constant_spec_options_by_hand():
     assert split_constant_spec("best_constant") == ("", {})
     assert split_constant_spec("best_constant:b.json") == ("b.json", {})
     assert split_constant_spec("best_constant:b.json,recover_nis=10") == ("b.json", {"recover_nis": 10.0})
+    assert split_constant_spec("best_constant:a,b.json,recover_latched_nis=10") == ("a,b.json", {"recover_latched_nis": 10.0})
+    assert policy_labels(["best_constant:a,b.json,recover_nis=10"]) == {"best_constant:a,b.json,recover_nis=10": "best_constant,recover_nis=10"}
     for bad, words in [("best_constant,fallback_nis=10", "allowed: recover_nis=R"), ("best_constant,recover_nis=1", "out of range"),
-                       ("best_constant,recover_nis=x", "not a number")]:  # fmt: skip
+                       ("best_constant,x", "'x' is not an option"), ("best_constant,recover_nis=x", "not a number")]:  # fmt: skip
         with pytest.raises(ConfigError, match=words):
             split_constant_spec(bad)
     labels = policy_labels(["best_constant", "best_constant,recover_nis=10"])
@@ -317,19 +326,22 @@ def test_recovery_on_the_best_constant_is_the_constant_until_the_filter_is_lost(
 
 def test_a_fallback_policy_is_evaluated_beside_its_model(tmp_path, trained_run, tiny_env_config):
     """``model:DIR@best`` and ``model:DIR@best,fallback_nis=R`` are two policies of one campaign;
-    with R so large that the slow NIS never reaches it, the fallback changes nothing."""
+    with R so large that the slow NIS never reaches it, the fallback changes nothing; nor does the
+    latched recovery, on a copy of the run in a directory whose name holds a comma."""
     from raukf_gym.cli import main as cli_main
 
     suite = {"env_config": tiny_env_config, "seeds": 2, "base_seed": 1500000,
              "scenarios": [{"name": "nominal", "duration_s": 1000.0, "randomize": {"faults": {"probability": 0.0}}, "nominal": True}]}  # fmt: skip
     (tmp_path / "suite.yaml").write_text(yaml.safe_dump(suite))
     out = tmp_path / "eval"
-    specs = ["paper", f"model:{trained_run}@best", f"model:{trained_run}@best,fallback_nis=1e6"]
+    comma_run = tmp_path / "runs" / "tiny,copy"  # a run directory with a comma takes options too
+    shutil.copytree(trained_run, comma_run)
+    specs = ["paper", f"model:{trained_run}@best", f"model:{trained_run}@best,fallback_nis=1e6", f"model:{comma_run}@best,recover_latched_nis=1e6"]
     assert cli_main(["evaluate", "--suite", str(tmp_path / "suite.yaml"), "--policies", *specs, "--out", str(out), "--workers", "1", "--quiet"]) == 0
     rows = list(csv.DictReader(open(out / "runs.csv")))
     by = {}
     for r in rows:
         by.setdefault(r["policy"], []).append(float(r["attitude_rmse_deg"]))
-    plain, gated = "learned:tiny@best", "learned:tiny@best,fallback_nis=1e6"
-    assert sorted(by) == sorted(["paper", plain, gated])
-    assert by[gated] == by[plain]
+    plain, gated, copied = "learned:tiny@best", "learned:tiny@best,fallback_nis=1e6", "learned:tiny,copy@best,recover_latched_nis=1e6"
+    assert sorted(by) == sorted(["paper", plain, gated, copied])
+    assert by[gated] == by[plain] == by[copied]
