@@ -43,7 +43,8 @@ SCENARIOS = ("train_like_nominal", "r_mismatch", "gyro_bias_step", "gyro_bias_ra
              "large_gyro_bias_step", "large_bias_step")  # fmt: skip
 RECOVERY = {"gamma": 1.0, "chi2_threshold": 1000.0}
 DETECTED_WITHIN_S = 1000.0  # the "detected" gate: a process-fault detection at most this long ago
-#: (label, trigger: R > 0 for the slow NIS at R x healthy, -T for the interval NIS above 3 x healthy for T s, gate)
+#: (label, trigger: R >= 1 for the slow NIS at R x healthy, -T for the interval NIS above 3 x healthy for T s,
+#: a value in (0, 1) for none, gate)
 CASES: list[tuple[str, float | None, str]] = [
     ("best constant", None, ""),
     ("slow NIS > 10 x, no gate", 10.0, "none"),
@@ -127,7 +128,7 @@ def run_case(label: str, scenario: str, seeds: int) -> tuple[str, str, list[floa
     def make(env_cfg):
         if trigger is None:
             return ConstantPolicy(env_cfg=env_cfg, **values)
-        if gate == "magnitude+latched":  # the shipped rule: best_constant,recover_latched_nis=R
+        if gate == "magnitude+latched":  # the rule as evaluate runs it: best_constant,recover_latched_nis=R
             return RecoverPolicy(ConstantPolicy(env_cfg=env_cfg, **values), trigger, env_cfg.action.learned(), latched=True)
         return GatedRecovery(env_cfg, values, trigger, gate)
 

@@ -73,29 +73,42 @@ def resolution(learned: np.ndarray, baseline: np.ndarray, test_seeds: int, reps:
     }
 
 
+def _fail(message: str) -> None:
+    """Bad input: one line on stderr, exit status 2, nothing written."""
+    print(message, file=sys.stderr)
+    raise SystemExit(2)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--campaign", default=CAMPAIGN, metavar="DIR", help="an evaluation directory with runs.csv (default: %(default)s)")
     ap.add_argument("--baseline", default="best_constant", help="the baseline policy's table name (default: %(default)s)")
+    ap.add_argument("--policies", nargs="+", default=None, metavar="NAME", help="the policies to judge, by table name (default: every learned one)")
     ap.add_argument("--test-seeds", type=int, default=10, help="episodes per scenario of the test campaign the target is judged on (default: %(default)s)")
     ap.add_argument("--reps", type=int, default=4000, help="bootstrap resamples (default: %(default)s)")
     ap.add_argument("--out", default=os.path.join(REPO, "results", "target_resolution.md"))
     ns = ap.parse_args()
     if not os.path.isfile(os.path.join(ns.campaign, "runs.csv")):
-        sys.exit(f"error: --campaign {ns.campaign}: no runs.csv there (an evaluate --out directory)")
+        _fail(f"error: --campaign {ns.campaign}: no runs.csv there (an evaluate --out directory)")
     if not 2 <= ns.test_seeds <= 10000 or not 100 <= ns.reps <= 10**6:
-        sys.exit("error: --test-seeds must be 2-10000 and --reps 100-1000000")
+        _fail("error: --test-seeds must be 2-10000 and --reps 100-1000000")
     t0 = time.time()
     data = read_campaign(ns.campaign)
-    policies = sorted({p for pols in data.values() for p in pols if p.startswith("learned")})
+    names = sorted({p for pols in data.values() for p in pols})
+    policies = ns.policies or [p for p in names if p.startswith("learned")]
+    unknown = [p for p in policies if p not in names]
+    if unknown:
+        _fail(f"error: --policies {' '.join(unknown)}: not in {ns.campaign}/runs.csv; allowed: {', '.join(names)}")
     if not policies or any(ns.baseline not in pols for pols in data.values()):
-        sys.exit(f"error: --campaign {ns.campaign}: needs learned policies and --baseline {ns.baseline} in every scenario")
+        _fail(f"error: --campaign {ns.campaign}: needs learned policies (or --policies) and --baseline {ns.baseline} in every scenario")
     rng = np.random.default_rng(0)
     rel = os.path.relpath(ns.campaign, REPO)
+    policies_arg = (" --policies " + " ".join(ns.policies)) if ns.policies else ""
+    out_arg = f" --out {os.path.relpath(ns.out, REPO)}" if os.path.abspath(ns.out) != os.path.join(REPO, "results", "target_resolution.md") else ""
     lines = [
         "# Can ten test seeds resolve the per-scenario target?",
         "",
-        f"Made by `python benchmarks/target_resolution.py --campaign {rel} --test-seeds {ns.test_seeds}` on {time.strftime('%Y-%m-%d')} "
+        f"Made by `python benchmarks/target_resolution.py --campaign {rel}{policies_arg} --test-seeds {ns.test_seeds}{out_arg}` on {time.strftime('%Y-%m-%d')} "
         f"(seconds). Campaign: `{rel}/runs.csv`; baseline `{ns.baseline}`; {ns.reps} bootstrap resamples of its paired episodes. "
         "Ratio: learned mean RMSE (each episode's mean over the training runs) / the baseline's, with its paired bootstrap 95 % CI. "
         f"P(pass): how often a test campaign of {ns.test_seeds} episodes drawn from this campaign's would find the scenario "
@@ -112,7 +125,7 @@ def main() -> None:
         for sc, pols in data.items():
             seeds = sorted(pols[ns.baseline])
             if pol not in pols or sorted(pols[pol]) != seeds:
-                sys.exit(f"error: --campaign {ns.campaign}: {pol} and {ns.baseline} are not paired on scenario {sc}")
+                _fail(f"error: --campaign {ns.campaign}: {pol} and {ns.baseline} are not paired on scenario {sc}")
             r = resolution(np.array([pols[pol][s] for s in seeds]), np.array([pols[ns.baseline][s] for s in seeds]), ns.test_seeds, ns.reps, rng)
             p_all *= r["p_pass"]
             fw = "-" if math.isnan(r["fw_ratio"]) else f"{r['fw_ratio']:.3f}"

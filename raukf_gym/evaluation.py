@@ -318,7 +318,7 @@ class RecoverPolicy(_GuardedPolicy):
 
 
 #: options after a ``model:`` spec's run directory (``model:RUN_DIR[@best],fallback_nis=R``) or
-#: after ``best_constant[:FILE]`` (recover_nis only): (low, high], low excluded
+#: after ``best_constant[:FILE]`` (the recovery options only): (low, high], low excluded; one at a time
 MODEL_OPTIONS = {"fallback_nis": (1.0, 1e6), "recover_nis": (1.0, 1e6), "recover_latched_nis": (1.0, 1e6)}
 CONSTANT_OPTIONS = ("recover_nis", "recover_latched_nis")
 

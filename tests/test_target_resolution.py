@@ -43,3 +43,32 @@ def test_a_fault_window_loss_fails_a_scenario_its_rmse_passes():
     learned = _pairs([0.9, 0.9, 0.9], fw=[1.2, 1.2, 1.2])
     r = resolution(learned, base, 3, 200, np.random.default_rng(0))
     assert r["ratio"] == pytest.approx(0.9) and r["fw_ratio"] == pytest.approx(1.2) and r["p_pass"] == 0.0
+
+
+def test_policies_names_any_policy_of_the_campaign_and_an_unknown_one_is_an_error(tmp_path):
+    """``--policies`` judges a non-learned policy (a perturbed constant) against the baseline;
+    a name not in runs.csv gives one line, exit status 2 and no file."""
+    import csv
+    import subprocess
+
+    from raukf_gym.across_seeds import METRIC_COLUMNS
+
+    script = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "target_resolution.py")
+    camp = tmp_path / "camp"
+    camp.mkdir()
+    with open(camp / "runs.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, ["scenario", "policy", "train_seed", "seed", *METRIC_COLUMNS])
+        w.writeheader()
+        for seed in range(4):
+            for policy, rmse in (("best_constant", 1.0), ("constant:gamma=0.1,chi2_threshold=3", 1.0 + 0.1 * (seed % 2))):
+                w.writerow({"scenario": "s", "policy": policy, "train_seed": "", "seed": seed, **{m: rmse for m in METRIC_COLUMNS}})
+    out = tmp_path / "res.md"
+    cmd = [sys.executable, script, "--campaign", str(camp), "--reps", "200", "--out", str(out)]
+    p = subprocess.run([*cmd, "--policies", "constant:gamma=0.1,chi2_threshold=3"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    text = out.read_text()
+    assert "## constant:gamma=0.1,chi2_threshold=3" in text and "| s | 4 | 1.050 " in text, text
+    out.unlink()
+    p = subprocess.run([*cmd, "--policies", "nope"], capture_output=True, text=True)
+    assert p.returncode == 2 and p.stderr.strip().startswith("error: --policies nope") and p.stderr.count("\n") == 1, p.stderr
+    assert not out.exists()
