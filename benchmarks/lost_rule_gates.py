@@ -82,7 +82,7 @@ class GatedRecovery:
             self._i, self._level = OBS_INDEX["anomaly_time"], math.log10(1.0 - trigger / ANOMALY_SCALE_S) / ANOMALY_DECADES
         self._gate = gate
         self._ix = OBS_INDEX
-        self._rms_gate, self._mean_gate = RecoverPolicy.RMS_GATE, RecoverPolicy.MEAN_GATE
+        self._magnetometer_healthy = RecoverPolicy.magnetometer_healthy  # the shipped gate
         self._tainted = None  # per row: the magnetometer looked faulty (frozen and latched gates)
         self._since_level = math.log10(1.0 + DETECTED_WITHIN_S / PF_SINCE_SCALE_S) / PF_SINCE_DECADES
 
@@ -94,7 +94,7 @@ class GatedRecovery:
         if "detected" in self._gate:
             on &= b[:, ix["pf_since_detection"]] < self._since_level
         if self._gate.startswith("magnitude"):
-            healthy = (np.abs(b[:, ix["mag_residual_rms"]]) < self._rms_gate) & (np.abs(b[:, ix["mag_residual_mean"]]) < self._mean_gate)
+            healthy = self._magnetometer_healthy(b)
             if self._gate.endswith("frozen"):  # faulty at any time in the anomaly before the trigger; frozen while it holds
                 if self._tainted is None or self._tainted.shape[0] != b.shape[0]:
                     self._tainted = np.zeros(b.shape[0], bool)

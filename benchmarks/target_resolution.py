@@ -79,6 +79,13 @@ def _fail(message: str) -> None:
     raise SystemExit(2)
 
 
+def resolution_cells(r: dict) -> list[str]:
+    """The table cells of a :func:`resolution` result: the RMSE ratio with its CI, the
+    fault-window-maximum ratio (``-`` without a fault window), P(pass) and the ratio range."""
+    fw = "-" if math.isnan(r["fw_ratio"]) else f"{r['fw_ratio']:.3f}"
+    return [f"{r['ratio']:.3f} [{r['ratio_ci'][0]:.3f}, {r['ratio_ci'][1]:.3f}]", fw, f"{r['p_pass']:.2f}", f"{r['small_range'][0]:.3f}-{r['small_range'][1]:.3f}"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--campaign", default=CAMPAIGN, metavar="DIR", help="an evaluation directory with runs.csv (default: %(default)s)")
@@ -128,11 +135,7 @@ def main() -> None:
                 _fail(f"error: --campaign {ns.campaign}: {pol} and {ns.baseline} are not paired on scenario {sc}")
             r = resolution(np.array([pols[pol][s] for s in seeds]), np.array([pols[ns.baseline][s] for s in seeds]), ns.test_seeds, ns.reps, rng)
             p_all *= r["p_pass"]
-            fw = "-" if math.isnan(r["fw_ratio"]) else f"{r['fw_ratio']:.3f}"
-            lines.append(
-                f"| {sc} | {r['episodes']} | {r['ratio']:.3f} [{r['ratio_ci'][0]:.3f}, {r['ratio_ci'][1]:.3f}] | {fw} | {r['p_pass']:.2f} "
-                f"| {r['small_range'][0]:.3f}-{r['small_range'][1]:.3f} |"
-            )
+            lines.append("| " + " | ".join([sc, str(r["episodes"]), *resolution_cells(r)]) + " |")
         lines += [f"| every scenario | | | | {p_all:.3f} | |", ""]
     from raukf_gym.atomic import write_text_atomic
 

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -35,7 +34,7 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from benchmarks.target_resolution import resolution  # noqa: E402
+from benchmarks.target_resolution import resolution, resolution_cells  # noqa: E402
 
 BEST = os.path.join(REPO, "results", "tuning", "best_constant.json")
 SUITE = os.path.join(REPO, "configs", "scenarios", "validation_holdout.yaml")
@@ -109,11 +108,8 @@ def main() -> None:
             r = resolution(pert, base, TEST_SEEDS, args.reps, rng)
             moved = float(np.mean(np.abs(pert[:, 0] / base[:, 0] - 1.0) > MOVED))
             p_all *= r["p_pass"]
-            fw = "-" if math.isnan(r["fw_ratio"]) else f"{r['fw_ratio']:.3f}"
-            lines.append(
-                f"| {s} | {float(np.mean(base[:, 0])):.4g} | {r['ratio']:.3f} [{r['ratio_ci'][0]:.3f}, {r['ratio_ci'][1]:.3f}] | {fw} | {moved:.2f} "
-                f"| {r['p_pass']:.2f} | {r['small_range'][0]:.3f}-{r['small_range'][1]:.3f} |"
-            )
+            ratio, fw, p_pass, small_range = resolution_cells(r)
+            lines.append("| " + " | ".join([s, f"{float(np.mean(base[:, 0])):.4g}", ratio, fw, f"{moved:.2f}", p_pass, small_range]) + " |")
         lines += [f"| every scenario | | | | | {p_all:.3f} | |", ""]
     write_text_atomic(args.out, "\n".join(lines))
     print(f"wrote {args.out} ({el:.0f} s)")

@@ -27,6 +27,7 @@ import numpy as np
 
 from raukf_gym.atomic import write_csv_atomic, write_json_atomic, write_text_atomic
 from raukf_gym.envs.config import ACTION_NAMES, OFF_AT_ZERO_NAMES, EnvConfig, ScenarioDistribution, draw_scenario, env_config_from
+from raukf_gym.envs.layout import O_NIS_SLOW, O_R_MEAN, O_R_RMS
 from raukf_gym.metrics import LOST_BOUND_DEG, LOST_ERROR_DEG
 from raukf_gym.paths import resolve_input
 from raukf_gym.sim.faults import FaultConfig
@@ -222,8 +223,6 @@ class _GuardedPolicy:
     _value = 0.0
 
     def __init__(self, inner, nis_ratio: float):
-        from raukf_gym.envs.layout import O_NIS_SLOW
-
         self.inner = inner
         self.nis_ratio = float(nis_ratio)
         self._i_slow = O_NIS_SLOW
@@ -275,7 +274,7 @@ class RecoverPolicy(_GuardedPolicy):
     and threshold 1000 in the shipped ranges, the fastest Q adaptation and no R scaling) on every
     interval where the filter looks lost while the magnetometer looks healthy: the slow mean NIS at
     or above ``log10(nis_ratio)``, and the field-magnitude residual, which does not depend on the
-    attitude, near its healthy values (``mag_residual_rms`` within a factor of 2 of healthy,
+    attitude (only on the magnetometer-bias estimate), near its healthy values (``mag_residual_rms`` within a factor of 2 of healthy,
     ``|mag_residual_mean|`` < 2). A lost attitude with a healthy magnetometer is what a large
     gyro-bias step leaves behind; R scaling then discards the very measurements that would pull the
     filter back (the clairvoyant switch of results/suite_headroom.md). Written ``,recover_nis=R``
@@ -294,22 +293,24 @@ class RecoverPolicy(_GuardedPolicy):
     MEAN_GATE = 2.0  # |mean normalised field-magnitude residual| below this
 
     def __init__(self, inner, nis_ratio: float, action_names: Sequence[str], latched: bool = False):
-        from raukf_gym.envs.layout import O_R_MEAN, O_R_RMS
-
         self.option = "recover_latched_nis" if latched else "recover_nis"
         missing = [n for n in ("gamma", "chi2_threshold") if n not in action_names]
         if missing:
             raise ConfigError(f"{self.option} needs a policy that sets gamma and chi2_threshold; this one does not set {', '.join(missing)}")
         super().__init__(inner, nis_ratio)
         self._cols = [list(action_names).index(n) for n in ("gamma", "chi2_threshold")]
-        self._i_rms, self._i_mean = O_R_RMS, O_R_MEAN
         self.latched = bool(latched)
         self._faulty_since_healthy: np.ndarray | None = None  # per row, latched gate only
+
+    @classmethod
+    def magnetometer_healthy(cls, obs: np.ndarray) -> np.ndarray:
+        """Rows of a 2-D batch whose field-magnitude residual is near its healthy values."""
+        return (np.abs(obs[:, O_R_RMS]) < cls.RMS_GATE) & (np.abs(obs[:, O_R_MEAN]) < cls.MEAN_GATE)
 
     def mask(self, observation, episode_start=None) -> np.ndarray:
         """Which rows of a batch of observations take the recovery settings."""
         obs = np.atleast_2d(np.asarray(observation, dtype=np.float32))
-        magnetometer_healthy = (np.abs(obs[:, self._i_rms]) < self.RMS_GATE) & (np.abs(obs[:, self._i_mean]) < self.MEAN_GATE)
+        magnetometer_healthy = self.magnetometer_healthy(obs)
         lost = self.lost(obs)
         if not self.latched:
             return lost & magnetometer_healthy
