@@ -83,6 +83,14 @@ class EpisodeSet:
         n_hold = min(cfg.startup_hold_steps, N)  # as the env: the held parameters at the paper's until then
         err_sq = np.zeros(n)
         steps = np.zeros(n)
+        # the env's re-initialisation of lost filters acts between decision intervals: run those
+        lost_reset = None
+        if cfg.lost_reset.enabled:
+            from raukf_gym.envs.lost_reset import LostReset
+
+            lost_reset = LostReset(cfg, bf, n, N)
+            for j in range(n):
+                lost_reset.install([j], j, self.traj.mag_nT[j], self.traj.b_ref_filter_I_nT[j])
         t = 0
         for t_end in sorted({n_hold, N // 4, N}):  # segments: held or not, scored (after N/4) or not
             if t_end <= t:
@@ -95,10 +103,15 @@ class EpisodeSet:
                 pf_on=on, pf_threshold=v["pf_threshold"] if on else cfg.filter.process_fault.threshold,
                 pf_cap_deg_h=v["pf_cap_deg_h"], pf_refractory_s=v["pf_refractory_s"], q_max_ratio=v["q_max_ratio"],
             )  # fmt: skip
-            st = bf.run(self.traj, t_end - t).stats
-            if t >= N // 4:
-                err_sq += st[:, K.ST_ERR_SQ_SUM]
-                steps += st[:, K.ST_STEPS]
+            chunk = cfg.interval_steps if lost_reset is not None else t_end - t
+            for t0 in range(t, t_end, chunk):
+                before = bf.step.copy()
+                st = bf.run(self.traj, min(chunk, t_end - t0)).stats
+                if lost_reset is not None:
+                    lost_reset.after_interval(st, before)
+                if t >= N // 4:
+                    err_sq += st[:, K.ST_ERR_SQ_SUM]
+                    steps += st[:, K.ST_STEPS]
             t = t_end
         scored = N - N // 4
         return np.sqrt((err_sq + (scored - steps) * LOST_ERROR_DEG**2) / scored)

@@ -52,7 +52,8 @@ def _run_key(r: dict):
 
 def collapse_runs(rows: Sequence[dict]) -> list[dict]:
     """One row per (scenario, policy, seed): a policy's several training runs averaged (metrics:
-    mean over runs, NaN if any is NaN; ``lost`` / ``diverged``: how many runs; ``n_runs``)."""
+    mean over runs, NaN if any is NaN; ``lost`` / ``diverged``: how many runs; ``lost_resets``: the
+    runs' sum; ``n_runs``)."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault((r["scenario"], r["policy"], r["seed"]), []).append(r)
@@ -65,6 +66,7 @@ def collapse_runs(rows: Sequence[dict]) -> list[dict]:
                 row[m] = float(np.mean([x[m] for x in g]))
             row["lost"] = int(sum(bool(x.get("lost")) for x in g))
             row["diverged"] = int(sum(bool(x.get("diverged")) for x in g))
+            row["lost_resets"] = int(sum(int(x.get("lost_resets", 0) or 0) for x in g))
             row["train_seed"] = ""
         out.append(row)
     return out

@@ -619,6 +619,7 @@ def run_metrics(sc: SuiteScenario, core, recs: list[np.ndarray]) -> list[dict]:
                 "final_error_deg": float(m["final_error_deg"][0]),
                 "diverged": bool(core.bf.diverged[i]),
                 "lost": bool(m["lost"][0]),
+                "lost_resets": int(core.lost_reset.count[i]) if core.lost_reset is not None else 0,
                 "fault_kind": scen.faults[0].kind if scen.faults else "",
             }
         )
@@ -853,6 +854,15 @@ def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, comman
         f"divergence every sample counts as {LOST_ERROR_DEG:g} deg.",
         "",
     ]
+    lr = env_config_from(resolve_input(suite.env_config)).lost_reset
+    if lr.enabled:
+        resets = sum(int(r.get("lost_resets", 0) or 0) for r in rows)
+        lines += [
+            f"Every policy runs with lost filters re-initialised (`lost_reset` of the suite's env config `{suite.env_config}`: "
+            + ", ".join(f"{f.name} {getattr(lr, f.name):g}" for f in dataclasses.fields(lr) if f.name != "enabled")
+            + f"; `raukf_gym.envs.lost_reset`): {resets} resets over the campaign's episodes and policy runs (`lost_resets` in runs.csv).",
+            "",
+        ]
     if campaign:
         failed = campaign.get("failed", [])
         lines += [
@@ -969,7 +979,7 @@ def write_outputs(rows: list[dict], suite: SuiteConfig, out_dir: str, command: s
     acr = across_seeds.across_seeds(rows) if learned else {"policies": {}, "probability_of_improvement": []}
     target_rows = [{"policy": label, **t} for label in learned for t in across_seeds.targets(rows, acr, label)]
     paths = []
-    cols = ["scenario", "policy", "train_seed", "seed", "fault_kind", *METRICS, "final_error_deg", "diverged", "lost"]
+    cols = ["scenario", "policy", "train_seed", "seed", "fault_kind", *METRICS, "final_error_deg", "diverged", "lost", "lost_resets"]
     p = os.path.join(out_dir, "runs.csv")
     write_csv_atomic(p, [{k: r.get(k, "") for k in cols} for r in rows], cols)
     paths.append(p)

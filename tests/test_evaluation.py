@@ -22,6 +22,8 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
     test = load_suite(os.path.join(REPO, "configs", "scenarios", "test.yaml"))
     holdout = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout.yaml"))
     assert val.scenarios == test.scenarios == holdout.scenarios and val.env_config == test.env_config == holdout.env_config
+    reset = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_lost_reset.yaml"))  # the holdout with lost filters re-initialised
+    assert reset.scenarios == holdout.scenarios and reset.all_seeds() == holdout.all_seeds() and reset.env_config.endswith("train_lost_reset.yaml")
     kinds = {k for s in test.scenarios if s.randomize is not None for k in s.randomize.faults.kinds if s.randomize.faults.probability > 0}
     assert {"gyro_bias_step", "gyro_bias_ramp", "mag_scale"} <= kinds  # issue 11: trained-size process and scale faults
     assert any(s.randomize is not None and s.randomize.mag_sigma_nT[0] >= 600.0 for s in test.scenarios)  # an R mismatch
@@ -345,3 +347,34 @@ def test_a_fallback_policy_is_evaluated_beside_its_model(tmp_path, trained_run, 
     plain, gated, copied = "learned:tiny@best", "learned:tiny@best,fallback_nis=1e6", "learned:tiny,copy@best,recover_latched_nis=1e6"
     assert sorted(by) == sorted(["paper", plain, gated, copied])
     assert by[gated] == by[plain] == by[copied]
+
+
+def test_a_suite_in_an_env_with_lost_reset_reports_its_resets(tmp_path, tiny_env_config):
+    """The suite's env config decides the re-initialisation of lost filters for every policy: the
+    300 deg/h gyro-bias step of the test above with ``lost_reset`` on (a trigger at 3 x healthy):
+    runs.csv counts the resets, summary.md says the campaign ran with them, and the resets halve
+    the constant's error after the step."""
+    from raukf_gym.cli import main as cli_main
+    from raukf_gym.envs.config import env_config_from
+    from raukf_gym.validation import to_mapping
+
+    env = to_mapping(env_config_from(tiny_env_config))
+    env["lost_reset"] = {"enabled": True, "nis_ratio": 3.0}
+    (tmp_path / "env.yaml").write_text(yaml.safe_dump(env))
+    step = {"kind": "gyro_bias_step", "axis": "y", "t_start_s": 4100.0, "duration_s": 1900.0, "size": 300.0}
+    rmse = {}
+    for name, env_file in (("off", tiny_env_config), ("on", str(tmp_path / "env.yaml"))):
+        suite = {"env_config": env_file, "seeds": 2, "base_seed": 1500000,
+                 "scenarios": [{"name": "step", "duration_s": 6000.0, "randomize": None, "faults": [step]}]}  # fmt: skip
+        (tmp_path / f"suite_{name}.yaml").write_text(yaml.safe_dump(suite))
+        out = tmp_path / name
+        assert cli_main(["evaluate", "--suite", str(tmp_path / f"suite_{name}.yaml"), "--policies", "best_constant", "--out", str(out), "--workers", "1", "--quiet"]) == 0
+        rows = list(csv.DictReader(open(out / "runs.csv")))
+        rmse[name] = [float(r["attitude_rmse_deg"]) for r in rows]
+        resets = [int(r["lost_resets"]) for r in rows]
+        summary = (out / "summary.md").read_text()
+        if name == "off":
+            assert resets == [0, 0] and "re-initialised" not in summary
+        else:
+            assert min(resets) >= 1 and f"{sum(resets)} resets" in summary, (resets, summary[:2000])
+    assert max(rmse["on"]) < 0.7 * min(rmse["off"]), rmse  # 22-26 deg against 43-51 when this test was written

@@ -258,6 +258,35 @@ class ScenarioDistribution:
 
 
 @dataclass(frozen=True)
+class LostResetConfig:
+    """Re-initialising a lost filter (beyond the paper; off by default, :mod:`raukf_gym.envs.lost_reset`).
+
+    After a decision interval, a filter whose slow mean NIS (1000-s time constant, as
+    ``nis_mean_slow``) has stayed at or above ``nis_ratio`` x healthy for ``for_s`` restarts its
+    covariances: P to the initial P with the gyro-bias block at ``gyro_bias_sigma_deg_h``, Q to its
+    initial Q, the R window emptied; the estimates are kept. It does not fire while the raw field
+    magnitude looks faulty: the interval mean of ``| |y| - |B_ref| |`` (the measurement against the
+    filter's field model, no bias estimate involved) must have stayed below ``field_gate_nT`` on
+    every interval since the filter was last below the trigger. Flight data only, never truth.
+    """
+
+    enabled: bool = param(False, doc="re-initialise lost filters (off: the filter as before, bit for bit)")
+    nis_ratio: float = param(30.0, lo=1.0, hi=1e6, doc="trigger: the slow mean NIS at or above this x its healthy 3")
+    for_s: float = param(300.0, lo=0.0, hi=1e6, doc="[s] ... for at least this long (whole decision intervals)")
+    cooldown_s: float = param(3000.0, lo=0.0, hi=1e6, doc="[s] at least this long between two resets of one filter")
+    gyro_bias_sigma_deg_h: float = param(
+        30.0, lo=1e-3, hi=1e4, doc="[deg/h] 1-sigma of the gyro-bias block after a reset (attitude and magnetometer-bias blocks: the initial P's)"
+    )
+    field_gate_nT: float = param(
+        8000.0, lo=1.0, hi=1e6, doc="[nT] no reset while the interval mean of | |y| - |B_ref| | has reached this since the filter was last below the trigger"
+    )
+    field_lookback_s: float = param(
+        0.0, lo=0.0, hi=1e6, doc="[s] ... nor on any interval of the last field_lookback_s (a fault shortly before the slow NIS rose)"
+    )
+    after_s: float = param(0.0, lo=0.0, hi=1e6, doc="[s] no reset before this time of the episode (e.g. the initial acquisition)")
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     """Everything one environment needs."""
 
@@ -283,6 +312,7 @@ class EnvConfig:
         doc="frame stacking: the observation is the last obs_stack observations, newest first (obs_stack frames of the table's entries); "
         "a new episode fills every frame with its first observation",
     )  # fmt: skip
+    lost_reset: LostResetConfig = param(default_factory=LostResetConfig, doc="re-initialise a filter that stays lost (off by default)")
     record: bool = param(False, doc="keep per-step filter records of the episode (evaluation)")
 
     def check(self, where: str) -> None:

@@ -20,6 +20,7 @@ import numpy as np
 
 from raukf_gym.envs.config import ACTION_NAMES, REWARD_KINDS, EnvConfig, draw_scenario
 from raukf_gym.envs.layout import N_MEMORY, N_OBS, OBS_HIGH, OBS_LOW, OBS_TABLE
+from raukf_gym.envs.lost_reset import LostReset
 from raukf_gym.envs.post import (
     I_G,
     I_REF_RMSE,
@@ -90,7 +91,7 @@ class EnvCore:
         self.interval = cfg.interval_steps
         self.max_steps = cfg.max_episode_steps
         N = self.n_samples
-        per_sample = TRUTH_BYTES_PER_SAMPLE + (K.N_REC * 8 if cfg.record else 0)
+        per_sample = TRUTH_BYTES_PER_SAMPLE + (K.N_REC * 8 if cfg.record else 0) + (8 if cfg.lost_reset.enabled else 0)
         check_fits_in_memory(
             self.n * (N + 1) * per_sample,
             f"{self.n} env(s) of episode_duration_s = {cfg.episode_duration_s:g} (truth for the whole episode{', records' if cfg.record else ''})",
@@ -117,6 +118,8 @@ class EnvCore:
         self.bf.traj_idx[:] = np.arange(n_f) % self.n
         self.bf.err_floor_deg = cfg.reward.error_floor_deg
         self.learner = np.arange(self.n)
+        #: the supervisor that re-initialises lost filters (cfg.lost_reset; None when off)
+        self.lost_reset = LostReset(cfg, self.bf, self.n, N) if cfg.lost_reset.enabled else None
         f = cfg.filter
         self.fixed = cfg.paper_values()  # ACTION_NAMES order: the paper filter, process-fault response off
         self.centers = cfg.centers()
@@ -230,6 +233,8 @@ class EnvCore:
         self.bf.reset(idx, np.repeat(tr.q_BI_est0, len(idx), axis=0), variants, traj_idx=[i] * len(idx), scenario=sc)
         if self.cfg.filter_knows_mag_sigma:
             self.bf.R[idx] = np.eye(3) * sc.magnetometer.sigma_nT**2
+        if self.lost_reset is not None:
+            self.lost_reset.install(idx, i, tr.mag_nT[0], tr.b_ref_filter_I_nT[0])
         for k, v in self.fixed.items():
             self.params[k][i] = v
         self.env_step[i] = 0
@@ -269,6 +274,8 @@ class EnvCore:
         :meth:`info_dict` then gives the step's info."""
         self.apply_action(actions)
         out = self.bf.run(self.traj, self.interval, record=self.cfg.record)
+        if self.lost_reset is not None:  # before the observation, which then shows the restarted P
+            self.lost_reset.after_interval(out.stats, self.bf.step - out.steps)
         self.env_step += 1
         if self.cfg.record:
             for i in range(self.n):
@@ -336,6 +343,8 @@ class EnvCore:
             for name, (c, w, kind) in INFO_LAYOUT.items():
                 v = f[:, c] if w == 1 else f[:, c : c + w]
                 out[name] = v.astype(bool) if kind == "b" else v.copy()
+            if self.lost_reset is not None:
+                out["lost_resets"] = self.lost_reset.count[: self.n].copy()
             return out
         row = f[i].tolist()  # Python floats in one call (the single env's per-step path)
         for name, (c, w, kind) in INFO_LAYOUT.items():
@@ -343,6 +352,8 @@ class EnvCore:
                 out[name] = bool(row[c]) if kind == "b" else row[c]
             else:
                 out[name] = f[i, c : c + w].copy()
+        if self.lost_reset is not None:
+            out["lost_resets"] = int(self.lost_reset.count[i])
         return out
 
     def history(self, i: int = 0) -> np.ndarray:

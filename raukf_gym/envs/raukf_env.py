@@ -64,6 +64,12 @@ class RAUKFEnv(gym.Env):
     300 nT while the episode's noise may be 3x that, and the Q adaptation then reads the excess
     innovations as process noise and grows Q until the filter is lost.
 
+    Lost-filter reset (beyond the paper, ``EnvConfig.lost_reset``, off by default and in every
+    registered env): between decision intervals a filter whose slow mean NIS has stayed high while
+    the raw field magnitude looked healthy restarts its covariances (:mod:`raukf_gym.envs.lost_reset`);
+    ``info["lost_resets"]`` counts them. Flight data only, for the learner and the reward's
+    reference filter alike.
+
     Start-up hold: decisions that begin before ``startup_hold_s`` (4000 s) run the paper
     settings of the held parameters (``action.*.hold``: all but the Q ceiling) whatever the action
     (the observation's "in force" entries show them). While the filter acquires a large initial
