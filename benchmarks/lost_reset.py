@@ -31,11 +31,9 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-BEST = os.path.join(REPO, "results", "tuning", "best_constant.json")
-SUITE = os.path.join(REPO, "configs", "scenarios", "validation.yaml")
-DEV_BASE_SEED, DEV_STRIDE = 9000, 100  # suite_headroom.py's development seeds
-SCENARIOS = ("train_like_nominal", "r_mismatch", "gyro_bias_step", "gyro_bias_ramp", "mag_scale_fault", "unseen_dropout_and_zero",
-             "large_gyro_bias_step", "large_bias_step")  # fmt: skip
+# the same constant, suite, development seeds and scenarios as the lost-state rules
+from benchmarks.lost_rule_gates import BEST, DEV_BASE_SEED, DEV_STRIDE, SCENARIOS, SUITE, mean_table  # noqa: E402
+
 #: label -> (gamma factor, LostResetConfig overrides or None for no reset)
 CASES: dict[str, tuple[float, dict | None]] = {
     "best constant": (1.0, None),
@@ -112,13 +110,8 @@ def main() -> None:
         "",
         "Mean attitude RMSE [deg] per scenario; resets over the scenario's episodes in brackets.",
         "",
-        "| case | " + " | ".join(scenarios) + " | sum |",
-        "|---|" + "---|" * (len(scenarios) + 1),
+        *mean_table(cases, scenarios, {k: v[0] for k, v in by.items()}, {k: v[2] for k, v in by.items()}),
     ]
-    for c in cases:
-        means = [float(np.mean(by[(c, s)][0])) for s in scenarios]
-        cells = [f"{m:.4g}" + (f" ({by[(c, s)][2]})" if by[(c, s)][2] else "") for m, s in zip(means, scenarios)]
-        lines.append(f"| {c} | " + " | ".join(cells) + f" | {sum(means):.4g} |")
     faulted = [s for s in scenarios if np.isfinite(by[(cases[0], s)][1]).any()]
     if faulted:
         lines += ["", "Mean fault-window maximum [deg]:", "", "| case | " + " | ".join(faulted) + " |", "|---|" + "---|" * len(faulted)]

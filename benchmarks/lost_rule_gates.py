@@ -116,6 +116,18 @@ class GatedRecovery:
         return (a[0] if obs.ndim == 1 else a), state
 
 
+def mean_table(cases: list[str], scenarios: list[str], values: dict, counts: dict) -> list[str]:
+    """Markdown rows: per case the mean of ``values[(case, scenario)]`` per scenario, with
+    ``counts[(case, scenario)]`` in brackets where it is not 0, and the sum over scenarios
+    (shared with ``lost_reset.py``)."""
+    lines = ["| case | " + " | ".join(scenarios) + " | sum |", "|---|" + "---|" * (len(scenarios) + 1)]
+    for c in cases:
+        means = [float(np.mean(values[(c, s)])) for s in scenarios]
+        cells = [f"{m:.4g}" + (f" ({counts[(c, s)]})" if counts[(c, s)] else "") for m, s in zip(means, scenarios)]
+        lines.append(f"| {c} | " + " | ".join(cells) + f" | {sum(means):.4g} |")
+    return lines
+
+
 def run_case(label: str, scenario: str, seeds: int) -> tuple[str, str, list[float], int]:
     from raukf_gym.evaluation import RecoverPolicy, load_suite, run_scenario
     from raukf_gym.policies import ConstantPolicy
@@ -162,13 +174,8 @@ def main() -> None:
         "Each rule is the best constant with gamma 1 and threshold 1000 while its trigger and gate hold. Mean attitude RMSE [deg] "
         "over each scenario's window; lost runs in brackets (they stay in the mean).",
         "",
-        "| case | " + " | ".join(scenarios) + " | sum |",
-        "|---|" + "---|" * (len(scenarios) + 1),
+        *mean_table(cases, scenarios, {k: v[0] for k, v in by.items()}, {k: v[1] for k, v in by.items()}),
     ]
-    for c in cases:
-        means = [float(np.mean(by[(c, s)][0])) for s in scenarios]
-        cells = [f"{m:.4g}" + (f" ({by[(c, s)][1]})" if by[(c, s)][1] else "") for m, s in zip(means, scenarios)]
-        lines.append(f"| {c} | " + " | ".join(cells) + f" | {sum(means):.4g} |")
     write_text_atomic(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out} ({el:.0f} s)")
 
