@@ -267,7 +267,8 @@ class LostResetConfig:
     initial Q, the R window emptied; the estimates are kept. It does not fire while the raw field
     magnitude looks faulty: the interval mean of ``| |y| - |B_ref| |`` (the measurement against the
     filter's field model, no bias estimate involved) must have stayed below ``field_gate_nT`` on
-    every interval since the filter was last below the trigger. Flight data only, never truth.
+    every interval since the filter was last below the trigger (and, optionally, for the last
+    ``field_lookback_s``), and not before ``after_s``. Flight data only, never truth.
     """
 
     enabled: bool = param(False, doc="re-initialise lost filters (off: the filter as before, bit for bit)")

@@ -15,7 +15,11 @@ only:
   ``field_gate_nT`` on every interval since the filter was last below the trigger (a missing
   sample counts as faulty). It uses the measurement and the filter's field model, not the
   bias estimate: a lost filter's bias estimate is itself corrupted, which hides a healthy
-  magnetometer from the estimate-based residual (``results/README.md``, issue 11);
+  magnetometer from the estimate-based residual (``results/README.md``, issue 11). Optional
+  stricter gates: no faulty interval within the last ``field_lookback_s`` (a fault that ended
+  before the slow NIS rose), no reset before ``after_s`` (the initial acquisition). No
+  magnitude check sees a bias step that keeps ``|y|`` (one that reverses the field's
+  component along its axis);
 - reset: P to the initial P with the gyro-bias block at ``gyro_bias_sigma_deg_h``, Q to the
   filter's initial Q, the R window emptied; the attitude and bias estimates are kept.
 
@@ -32,8 +36,8 @@ from raukf_gym.envs.config import EnvConfig
 from raukf_gym.envs.layout import NIS_HEALTHY, NIS_SLOW_TAU_S
 from raukf_gym.filter import kernel as K
 from raukf_gym.filter.batch import BatchFilter
+from raukf_gym.filter.config import DEG_H
 
-DEG_H = math.pi / 180.0 / 3600.0
 MISSING_RESIDUAL_NT = 1e6  # a missing sample's field-magnitude residual: faulty at any gate
 
 
