@@ -9,7 +9,9 @@ its bump cap and refractory time), each on the action scale [-1, 1], so the cons
 action the env could hold. Each trial runs the RAUKF with one constant setting on the same fixed
 episodes of the training distribution (drawn exactly as the env draws them for those seeds) and
 scores the mean attitude RMSE over [T/4, T) (the evaluation's default window; a diverged
-episode's missing samples count as 180 deg). The episodes' truth is generated once.
+episode's missing samples count as 180 deg). The episodes' truth is generated once. An env
+with ``lost_reset`` on (``configs/scenarios/train_lost_reset.yaml``) runs its re-initialisation
+of lost filters between the same decision intervals as the env.
 
 Trials run ``n_jobs`` at a time (threads: the compiled kernel releases the GIL) through Optuna's
 ask-and-tell interface: each round asks ``n_jobs`` trials, scores them in parallel and tells the
