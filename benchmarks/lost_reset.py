@@ -49,8 +49,8 @@ CASES: dict[str, tuple[float, dict | None]] = {
 
 
 def run_case(label: str, scenario: str, seeds: int) -> tuple[str, str, list[float], list[float], int, int]:
-    from raukf_gym.envs.config import LostResetConfig, draw_scenario, env_config_from
-    from raukf_gym.evaluation import load_suite, resolve_input, run_episodes, run_metrics, scenario_env_config
+    from raukf_gym.envs.config import LostResetConfig, env_config_from
+    from raukf_gym.evaluation import load_suite, resolve_input, run_scenario
     from raukf_gym.policies import ConstantPolicy
 
     suite = load_suite(SUITE)
@@ -60,17 +60,10 @@ def run_case(label: str, scenario: str, seeds: int) -> tuple[str, str, list[floa
     base = env_config_from(resolve_input(suite.env_config))
     if reset is not None:
         base = dataclasses.replace(base, lost_reset=LostResetConfig(enabled=True, **reset))
-    env_cfg = scenario_env_config(suite, sc, base)
     values = dict(json.load(open(BEST))["values"])
     values["gamma"] *= gamma_factor
-    policy = ConstantPolicy(env_cfg=env_cfg, **values)
-
-    def scenario_fn(rng, options):
-        s = draw_scenario(env_cfg, rng)
-        return dataclasses.replace(s, faults=sc.faults) if sc.faults else s
-
-    core, recs = run_episodes(env_cfg, policy, [DEV_BASE_SEED + DEV_STRIDE * k + i for i in range(seeds)], scenario_fn)
-    rows = run_metrics(sc, core, recs)
+    seed_list = [DEV_BASE_SEED + DEV_STRIDE * k + i for i in range(seeds)]
+    rows = run_scenario(suite, sc, lambda env_cfg: ConstantPolicy(env_cfg=env_cfg, **values), label, seed_list, base)
     return (label, scenario, [r["attitude_rmse_deg"] for r in rows], [r["fault_window_max_deg"] for r in rows],
             int(sum(r["lost_resets"] for r in rows)), int(sum(r["lost"] for r in rows)))  # fmt: skip
 

@@ -28,6 +28,7 @@ import numpy as np
 from raukf_gym.atomic import write_csv_atomic, write_json_atomic, write_text_atomic
 from raukf_gym.envs.config import ACTION_NAMES, OFF_AT_ZERO_NAMES, EnvConfig, ScenarioDistribution, draw_scenario, env_config_from
 from raukf_gym.envs.layout import O_NIS_SLOW, O_R_MEAN, O_R_RMS
+from raukf_gym.envs.lost_reset import latch_faulty
 from raukf_gym.metrics import LOST_BOUND_DEG, LOST_ERROR_DEG
 from raukf_gym.paths import resolve_input
 from raukf_gym.sim.faults import FaultConfig
@@ -197,17 +198,6 @@ class LearnedPolicy:
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         return self.model.predict(self.normalize(np.asarray(observation, dtype=np.float32)), state=state, episode_start=episode_start, deterministic=deterministic)
-
-
-def latch_faulty(faulty: np.ndarray | None, healthy: np.ndarray, triggered: np.ndarray, episode_start=None) -> np.ndarray:
-    """Per row of a batch: has the magnetometer looked faulty on any interval since the trigger was
-    last off (``faulty`` the previous interval's answer, None or a new batch size: none yet)? Rows
-    at ``episode_start`` start afresh."""
-    if faulty is None or faulty.shape[0] != healthy.shape[0]:
-        faulty = np.zeros(healthy.shape[0], bool)
-    if episode_start is not None:
-        faulty = faulty & ~np.asarray(episode_start, bool).reshape(-1)
-    return ~healthy | (faulty & triggered)
 
 
 class _GuardedPolicy:

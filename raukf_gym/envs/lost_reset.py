@@ -41,6 +41,18 @@ from raukf_gym.filter.config import DEG_H
 MISSING_RESIDUAL_NT = 1e6  # a missing sample's field-magnitude residual: faulty at any gate
 
 
+def latch_faulty(faulty: np.ndarray | None, healthy: np.ndarray, triggered: np.ndarray, episode_start=None) -> np.ndarray:
+    """Per row of a batch: has the magnetometer looked faulty on any interval since the trigger was
+    last off (``faulty`` the previous interval's answer, None or a new batch size: none yet)? Rows
+    at ``episode_start`` start afresh. The gate of this supervisor and of the recovery rule
+    (``raukf_gym.evaluation.RecoverPolicy``, ``,recover_latched_nis=R``)."""
+    if faulty is None or faulty.shape[0] != healthy.shape[0]:
+        faulty = np.zeros(healthy.shape[0], bool)
+    if episode_start is not None:
+        faulty = faulty & ~np.asarray(episode_start, bool).reshape(-1)
+    return ~healthy | (faulty & triggered)
+
+
 class LostReset:
     """The supervisor of the filter rows of one env core (see the module docstring)."""
 
@@ -101,7 +113,7 @@ class LostReset:
         hi = np.minimum(bf.step + 1, last)
         mean_residual = (cum[bf.traj_idx, hi] - cum[bf.traj_idx, lo]) / np.maximum(hi - lo, 1)
         healthy = (ran <= 0) | (mean_residual < self.cfg.field_gate_nT)
-        self.faulty = ~healthy | (self.faulty & high)
+        self.faulty = latch_faulty(self.faulty, healthy, high)
         self.since_faulty_s = np.where(healthy, self.since_faulty_s + self.interval_s, 0.0)
         c = self.cfg
         fire = high & (self.lost_s >= c.for_s) & (self.since_reset_s >= c.cooldown_s) & ~self.faulty & ~bf.diverged & (ran > 0)
