@@ -48,6 +48,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/target_resolution.py": ["--reps", "200"],
         "benchmarks/verdict_sensitivity.py": ["--quick"],
         "benchmarks/lost_reset.py": ["--quick"],
+        "benchmarks/constant_tails.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]

@@ -24,23 +24,26 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
     assert val.scenarios == test.scenarios == holdout.scenarios and val.env_config == test.env_config == holdout.env_config
     reset = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_lost_reset.yaml"))  # the holdout with lost filters re-initialised
     assert reset.scenarios == holdout.scenarios and reset.all_seeds() == holdout.all_seeds() and reset.env_config.endswith("train_lost_reset.yaml")
+    holdout_2 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_2.yaml"))  # the second holdout
+    assert holdout_2.scenarios == holdout.scenarios and holdout_2.env_config == holdout.env_config
     kinds = {k for s in test.scenarios if s.randomize is not None for k in s.randomize.faults.kinds if s.randomize.faults.probability > 0}
     assert {"gyro_bias_step", "gyro_bias_ramp", "mag_scale"} <= kinds  # issue 11: trained-size process and scale faults
     assert any(s.randomize is not None and s.randomize.mag_sigma_nT[0] >= 600.0 for s in test.scenarios)  # an R mismatch
     ranges = {
         "validation as select --seeds 50 uses it": val.all_seeds(50),
         "validation holdout": holdout.all_seeds(),
+        "second validation holdout": holdout_2.all_seeds(),
         "test": test.all_seeds(),
         "test before issue 11": range(1_000_000, 1_000_010),
         "test of RAUKF-v1 (issue 11)": range(2_000_000, 2_000_010),
         "test of the 606 k RAUKF-v2 runs": range(2_500_000, 2_500_010),
         "test of the 1 M RAUKF-v2 runs, shared draws": range(3_000_000, 3_000_010),
         "test of the ppo_main and ppo_q_hold picks": {3_500_000 + 1000 * k + i for k in range(len(test.scenarios)) for i in range(10)},
-        "tuning": range(800_000, 800_048),
+        "tuning": range(800_000, 800_096),  # 48 episodes; 96 for results/tuning_wide_gyro
         "training env streams": range(0, 1000),
     }
     assert len(val.all_seeds()) == len(test.all_seeds()) == len(test.scenarios) * test.seeds  # independent draws per scenario
-    assert len(holdout.all_seeds()) == len(holdout.scenarios) * 50
+    assert len(holdout.all_seeds()) == len(holdout_2.all_seeds()) == len(holdout.scenarios) * 50
     names = list(ranges)
     for i, a in enumerate(names):
         for b in names[i + 1 :]:

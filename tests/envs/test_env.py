@@ -589,6 +589,30 @@ def test_train_best_constant_q_hold_yaml_differs_only_in_holding_the_q_ceiling_a
     assert dataclasses.replace(cfg, action=base.action) == base
 
 
+def test_wide_gyro_yamls_differ_only_in_the_gyro_step_range_and_their_centres():
+    import dataclasses
+    import json
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+
+    root = os.path.join(os.path.dirname(__file__), "..", "..")
+    scen = os.path.join(root, "configs", "scenarios")
+    wide = env_config_from(os.path.join(scen, "train_wide_gyro.yaml"))
+    assert wide.randomize.faults.gyro_bias_step_deg_h == (1.0, 120.0)
+    narrow_faults = dataclasses.replace(wide.randomize.faults, gyro_bias_step_deg_h=(1.0, 60.0))
+    assert dataclasses.replace(wide, randomize=dataclasses.replace(wide.randomize, faults=narrow_faults)) == EnvConfig()
+    learner = env_config_from(os.path.join(scen, "train_wide_gyro_cost_2.yaml"))
+    base = env_config_from(os.path.join(scen, "train_best_constant_q_hold_cost_2.yaml"))
+    best = json.load(open(os.path.join(root, "results", "tuning_wide_gyro", "best_constant.json")))["values"]
+    assert {k: learner.centers()[k] for k in best} == best  # action 0 is the constant tuned on the wide distribution
+    assert learner.randomize == wide.randomize
+    same_centres = {k: dataclasses.replace(getattr(learner.action, k), center=getattr(base.action, k).center) for k in best}
+    assert dataclasses.replace(learner, randomize=base.randomize, action=dataclasses.replace(learner.action, **same_centres)) == base
+    shipped = env_config_from(os.path.join(scen, "train_wide_gyro_shipped_cost_2.yaml"))  # action 0 the shipped constant
+    assert shipped.randomize == wide.randomize and dataclasses.replace(shipped, randomize=base.randomize) == base
+
+
 def test_action_cost_subtracts_its_weight_times_the_mean_squared_clipped_action():
     """The same episode with and without action_cost: the filter runs the same (identical infos),
     and every reward drops by exactly action_cost * mean(clip(a)^2); action 0 pays nothing."""
