@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from raukf_gym.agents.common import add_config_args, arg, check_ranges, load_args
 
+from raukf_gym.policy_io import ALGOS, algo_class
 from raukf_gym.validation import ConfigError
 
 RUN_FILES = (
@@ -49,7 +50,7 @@ WARM_STARTS = ("zero_action", "none")
 @dataclass
 class Args:
     name: str = arg("ppo_main", "run name: the default run directory is runs/<name>__<seed>__<time>")
-    algo: str = arg("ppo", "ppo or sac")
+    algo: str = arg("ppo", "ppo, sac, or recurrent_ppo (sb3-contrib's RecurrentPPO: an LSTM before the actor's MLP, its size in policy_kwargs.lstm_hidden_size)")
     env_config: str = arg("configs/scenarios/train.yaml", "EnvConfig YAML of the training env (raukf_gym/RAUKF-v2 defaults)")
     obs_stack: int = arg(0, "frame stacking (EnvConfig.obs_stack): 0 keeps env_config's (1 by default); S >= 1: the observation is the last S observations")
     n_envs: int = arg(64, "sub-envs of the natively batched vector env")
@@ -77,8 +78,8 @@ class Args:
     progress_bar: bool = arg(True, "SB3's progress bar (needs rich, a dependency)")
 
     def check(self) -> None:
-        if self.algo not in ("ppo", "sac"):
-            raise ConfigError(f"algo = {self.algo!r}: allowed 'ppo' or 'sac'")
+        if self.algo not in ALGOS:
+            raise ConfigError(f"algo = {self.algo!r}: allowed {', '.join(repr(a) for a in ALGOS)}")
         if self.warm_start not in WARM_STARTS:
             raise ConfigError(f"warm_start = {self.warm_start!r}: allowed {list(WARM_STARTS)}")
         if self.lr_schedule not in ("constant", "linear"):
@@ -268,7 +269,7 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
 
 
 def zero_mean_action(model) -> None:
-    """Warm start: the last layer of the policy's mean (PPO ``action_net``, SAC ``actor.mu``) set
+    """Warm start: the last layer of the policy's mean (PPO and RecurrentPPO ``action_net``, SAC ``actor.mu``) set
     to zero, so the untrained policy's deterministic action is exactly 0 for every observation,
     the env's action-0 setting. Its gradients are not zero (they scale with the hidden
     activations), so learning starts from there."""
@@ -342,7 +343,6 @@ def record_session(run_dir: str, meta: dict) -> None:
 def train(args: Args, run_dir: str, resume: bool = False, command: str = "", verbose: bool = True) -> str:
     import torch
     import yaml
-    from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
@@ -364,7 +364,7 @@ def train(args: Args, run_dir: str, resume: bool = False, command: str = "", ver
     venv = SB3VecEnvAdapter(RAUKFVectorEnv(num_envs=args.n_envs, config=env_cfg))
     venv.seed(args.seed)
     venv = VecMonitor(venv)
-    algo_cls = {"ppo": PPO, "sac": SAC}[args.algo]
+    algo_cls = algo_class(args.algo)
     metrics = read_metrics(os.path.join(run_dir, "metrics.csv"))
     meta_path = os.path.join(run_dir, "run.json")
     meta = json.load(open(meta_path)) if (resume and os.path.exists(meta_path)) else {"sessions": []}
@@ -389,7 +389,7 @@ def train(args: Args, run_dir: str, resume: bool = False, command: str = "", ver
             lr0 = float(kwargs.get("learning_rate", 3e-4))
             kwargs["learning_rate"] = lambda progress_remaining: lr0 * progress_remaining
         try:
-            model = algo_cls("MlpPolicy", venv, seed=args.seed, device="cpu", tensorboard_log=os.path.join(run_dir, "tb"), verbose=0, **kwargs)
+            model = algo_cls(ALGOS[args.algo][2], venv, seed=args.seed, device="cpu", tensorboard_log=os.path.join(run_dir, "tb"), verbose=0, **kwargs)
         except (TypeError, ValueError, AssertionError) as exc:
             raise ConfigError(f"algo_kwargs = {args.algo_kwargs!r}: {args.algo.upper()} rejects them ({exc})") from None
         if args.warm_start == "zero_action":

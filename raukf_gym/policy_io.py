@@ -35,7 +35,20 @@ from raukf_gym.validation import ConfigError
 MANIFEST = "manifest.json"
 #: policy name -> (model file, VecNormalize file)
 POLICY_FILES = {"final": ("model.zip", "vecnormalize.pkl"), "best": ("best_model.zip", "best_vecnormalize.pkl")}
-ALGOS = ("ppo", "sac")
+#: algorithm name (``algo`` of a training config and of the manifest) -> (package, class, SB3 policy class)
+ALGOS = {
+    "ppo": ("stable_baselines3", "PPO", "MlpPolicy"),
+    "sac": ("stable_baselines3", "SAC", "MlpPolicy"),
+    "recurrent_ppo": ("sb3_contrib", "RecurrentPPO", "MlpLstmPolicy"),  # an LSTM before the MLP of the actor (item 5's memory)
+}
+
+
+def algo_class(algo: str):
+    """The SB3 algorithm class of ``algo`` (a key of :data:`ALGOS`)."""
+    import importlib
+
+    package, name, _ = ALGOS[algo]
+    return getattr(importlib.import_module(package), name)
 
 
 def sha256(data: bytes) -> str:
@@ -172,9 +185,7 @@ def read_policy_files(directory: str, which: str = "final") -> LoadedFiles:
 
 def load_model(files: LoadedFiles, env: Any = None, **kwargs: Any):
     """The SB3 model from verified bytes."""
-    from stable_baselines3 import PPO, SAC
-
-    cls = {"ppo": PPO, "sac": SAC}[files.algo]
+    cls = algo_class(files.algo)
     try:
         return cls.load(io.BytesIO(files.model), env=env, device="cpu", **kwargs)
     except Exception as exc:  # a corrupt zip, a wrong algorithm, an incompatible SB3 version

@@ -26,6 +26,8 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
     assert reset.scenarios == holdout.scenarios and reset.all_seeds() == holdout.all_seeds() and reset.env_config.endswith("train_lost_reset.yaml")
     holdout_2 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_2.yaml"))  # the second holdout
     assert holdout_2.scenarios == holdout.scenarios and holdout_2.env_config == holdout.env_config
+    holdout_3 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_3.yaml"))  # the third holdout (the recurrent pass)
+    assert holdout_3.scenarios == holdout.scenarios and holdout_3.env_config == holdout.env_config
     kinds = {k for s in test.scenarios if s.randomize is not None for k in s.randomize.faults.kinds if s.randomize.faults.probability > 0}
     assert {"gyro_bias_step", "gyro_bias_ramp", "mag_scale"} <= kinds  # issue 11: trained-size process and scale faults
     assert any(s.randomize is not None and s.randomize.mag_sigma_nT[0] >= 600.0 for s in test.scenarios)  # an R mismatch
@@ -33,6 +35,7 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
         "validation as select --seeds 50 uses it": val.all_seeds(50),
         "validation holdout": holdout.all_seeds(),
         "second validation holdout": holdout_2.all_seeds(),
+        "third validation holdout": holdout_3.all_seeds(),
         "test": test.all_seeds(),
         "test before issue 11": range(1_000_000, 1_000_010),
         "test of RAUKF-v1 (issue 11)": range(2_000_000, 2_000_010),
@@ -43,7 +46,7 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
         "training env streams": range(0, 1000),
     }
     assert len(val.all_seeds()) == len(test.all_seeds()) == len(test.scenarios) * test.seeds  # independent draws per scenario
-    assert len(holdout.all_seeds()) == len(holdout_2.all_seeds()) == len(holdout.scenarios) * 50
+    assert len(holdout.all_seeds()) == len(holdout_2.all_seeds()) == len(holdout_3.all_seeds()) == len(holdout.scenarios) * 50
     names = list(ranges)
     for i, a in enumerate(names):
         for b in names[i + 1 :]:

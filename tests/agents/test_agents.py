@@ -63,7 +63,7 @@ def test_resume_continues_the_step_count(trained_run):
 @pytest.mark.parametrize(
     "overrides, words",
     [
-        (["algo=dqn"], ["algo = 'dqn'", "'ppo' or 'sac'"]),
+        (["algo=dqn"], ["algo = 'dqn'", "'ppo', 'sac', 'recurrent_ppo'"]),
         (["n_env=4"], ["n_env", "unknown key"]),
         (["seed=-1"], ["seed = -1", ">= 0"]),
         (["total_timesteps=abc"], ["total_timesteps = 'abc'", "int"]),
@@ -278,6 +278,54 @@ def test_sac_trains_saves_and_loads(tmp_path, tiny_env_config):
     a2, _ = LearnedPolicy(run).predict(obs)
     np.testing.assert_array_equal(a1, a2)
     assert a1.shape == (3, N_ACT) and np.all(np.abs(a1) <= 1)
+
+
+def test_recurrent_ppo_trains_warm_starts_carries_memory_and_selects(tmp_path, tiny_env_config):
+    """algo recurrent_ppo (sb3-contrib's RecurrentPPO): the untrained policy is action 0 exactly, the
+    saved model loads with its LSTM, its action depends on the history (the state passed back),
+    each episode of a batch keeps its own state, and checkpoint selection runs on it."""
+    import torch
+    from raukf_gym.agents.train import zero_mean_action
+
+    from raukf_gym.envs.config import env_config_from
+    from raukf_gym.evaluation import LearnedPolicy, run_episodes
+    from raukf_gym.policy_io import load_model, read_policy_files
+
+    lstm = "policy_kwargs: {lstm_hidden_size: 8, enable_critic_lstm: false}"
+    rppo = ["algo=recurrent_ppo", "name=tiny_rppo", f"algo_kwargs={{n_steps: 32, batch_size: 64, n_epochs: 2, {lstm}}}"]
+    run = os.path.join(tmp_path, "tiny_rppo")
+    assert cli_main(["train", *as_set([a for a in train_args(tiny_env_config) if not a.startswith(("algo_kwargs", "name"))] + rppo), "--out", run, "--quiet"]) == 0
+    assert json.load(open(os.path.join(run, "run.json")))["algo"] == "recurrent_ppo"
+    assert json.load(open(os.path.join(run, "manifest.json")))["policies"]["final"]["algo"] == "recurrent_ppo"
+    rows = list(csv.DictReader(open(os.path.join(run, "metrics.csv"))))
+    assert float(rows[0]["ratio_to_reference"]) == 1.0  # the warm start holds through the LSTM
+
+    pol = LearnedPolicy(run)
+    assert type(pol.model).__name__ == "RecurrentPPO" and pol.model.policy.lstm_actor.hidden_size == 8
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(3, N_OBS)).astype(np.float32)
+    fresh, _ = pol.predict(obs, state=None, episode_start=np.ones(3, bool))
+    _, state = pol.predict(rng.normal(size=(3, N_OBS)).astype(np.float32), state=None, episode_start=np.ones(3, bool))
+    after_history, _ = pol.predict(obs, state=state, episode_start=np.zeros(3, bool))
+    restarted, _ = pol.predict(obs, state=state, episode_start=np.ones(3, bool))
+    assert not np.allclose(after_history, fresh)  # memory: same observation, another history, another action
+    np.testing.assert_array_equal(restarted, fresh)  # episode_start clears the state
+
+    cfg = env_config_from(tiny_env_config, record=True)
+    _, both = run_episodes(cfg, pol, [3, 4])
+    _, alone = run_episodes(cfg, pol, [4])
+    np.testing.assert_allclose(both[1], alone[0], rtol=1e-6, atol=1e-9)  # one state per episode of the batch
+
+    untrained = load_model(read_policy_files(run))
+    zero_mean_action(untrained)
+    a, _ = untrained.predict(obs, episode_start=np.ones(3, bool), deterministic=True)
+    np.testing.assert_array_equal(a, np.zeros_like(a))
+    assert not torch.all(untrained.policy.lstm_actor.weight_ih_l0 == 0)  # only the action head is zeroed
+
+    assert cli_main(["select", run, "--seeds", "2", "--quiet"]) == 0
+    best = json.load(open(os.path.join(run, "best.json")))
+    assert best["candidate"] in {r["candidate"] for r in csv.DictReader(open(os.path.join(run, "selection.csv")))}
+    assert type(LearnedPolicy(run, which="best").model).__name__ == "RecurrentPPO"
 
 
 def test_tune_gives_the_same_study_with_parallel_trials(tmp_path, tiny_env_config):
