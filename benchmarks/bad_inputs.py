@@ -41,7 +41,7 @@ CASES: list[tuple[str, tuple[str, ...]]] = [
     ("simulate --seed 1 --out {tmp} ", ("--out", "is a directory")),
     ("simulate --seed 1 --out {tmp}/t.npz --scenario nope", ("--scenario 'nope'", "fault", "nominal")),
     ("check-config --set filter.mu=100", ("filter.mu = 100", "mu_max = 64")),
-    ("train --set algo=dqn", ("algo = 'dqn'", "'ppo' or 'sac'")),
+    ("train --set algo=dqn", ("algo = 'dqn'", "'ppo', 'sac', 'recurrent_ppo'")),
     ("train --set seed=-1", ("seed = -1", ">= 0")),
     ("train --set n_env=4", ("n_env", "unknown key", "n_envs")),
     ("train --set total_timesteps=abc", ("total_timesteps = 'abc'", "int")),

@@ -283,7 +283,7 @@ def test_sac_trains_saves_and_loads(tmp_path, tiny_env_config):
 def test_recurrent_ppo_trains_warm_starts_carries_memory_and_selects(tmp_path, tiny_env_config):
     """algo recurrent_ppo (sb3-contrib's RecurrentPPO): the untrained policy is action 0 exactly, the
     saved model loads with its LSTM, its action depends on the history (the state passed back),
-    each episode of a batch keeps its own state, and checkpoint selection runs on it."""
+    each episode of a batch keeps its own state, and checkpoint selection and --resume run on it."""
     import torch
     from raukf_gym.agents.train import zero_mean_action
 
@@ -324,6 +324,8 @@ def test_recurrent_ppo_trains_warm_starts_carries_memory_and_selects(tmp_path, t
 
     assert cli_main(["select", run, "--seeds", "2", "--quiet"]) == 0
     best = json.load(open(os.path.join(run, "best.json")))
+    assert cli_main(["train", "--resume", run, "--set", "total_timesteps=384", "--quiet"]) == 0  # resumes with its LSTM
+    assert json.load(open(os.path.join(run, "run.json")))["timesteps"] >= 384
     assert best["candidate"] in {r["candidate"] for r in csv.DictReader(open(os.path.join(run, "selection.csv")))}
     assert type(LearnedPolicy(run, which="best").model).__name__ == "RecurrentPPO"
 
