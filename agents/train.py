@@ -389,7 +389,7 @@ def train(args: Args, run_dir: str, resume: bool = False, command: str = "", ver
             lr0 = float(kwargs.get("learning_rate", 3e-4))
             kwargs["learning_rate"] = lambda progress_remaining: lr0 * progress_remaining
         try:
-            model = algo_cls(ALGOS[args.algo][2], venv, seed=args.seed, device="cpu", tensorboard_log=os.path.join(run_dir, "tb"), verbose=0, **kwargs)
+            model = algo_cls(ALGOS[args.algo].policy, venv, seed=args.seed, device="cpu", tensorboard_log=os.path.join(run_dir, "tb"), verbose=0, **kwargs)
         except (TypeError, ValueError, AssertionError) as exc:
             raise ConfigError(f"algo_kwargs = {args.algo_kwargs!r}: {args.algo.upper()} rejects them ({exc})") from None
         if args.warm_start == "zero_action":

@@ -27,7 +27,7 @@ import pickle
 import shutil
 import tempfile
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from raukf_gym.atomic import write_bytes_atomic, write_json_atomic
 from raukf_gym.validation import ConfigError
@@ -35,11 +35,21 @@ from raukf_gym.validation import ConfigError
 MANIFEST = "manifest.json"
 #: policy name -> (model file, VecNormalize file)
 POLICY_FILES = {"final": ("model.zip", "vecnormalize.pkl"), "best": ("best_model.zip", "best_vecnormalize.pkl")}
-#: algorithm name (``algo`` of a training config and of the manifest) -> (package, class, SB3 policy class)
+
+
+class Algo(NamedTuple):
+    """Where an SB3 algorithm lives and the policy class it trains with."""
+
+    package: str
+    class_name: str
+    policy: str
+
+
+#: algorithm name (``algo`` of a training config and of the manifest) -> its :class:`Algo`
 ALGOS = {
-    "ppo": ("stable_baselines3", "PPO", "MlpPolicy"),
-    "sac": ("stable_baselines3", "SAC", "MlpPolicy"),
-    "recurrent_ppo": ("sb3_contrib", "RecurrentPPO", "MlpLstmPolicy"),  # an LSTM before the MLP of the actor (item 5's memory)
+    "ppo": Algo("stable_baselines3", "PPO", "MlpPolicy"),
+    "sac": Algo("stable_baselines3", "SAC", "MlpPolicy"),
+    "recurrent_ppo": Algo("sb3_contrib", "RecurrentPPO", "MlpLstmPolicy"),  # an LSTM before the MLP of the actor (item 5's memory)
 }
 
 
@@ -47,8 +57,8 @@ def algo_class(algo: str):
     """The SB3 algorithm class of ``algo`` (a key of :data:`ALGOS`)."""
     import importlib
 
-    package, name, _ = ALGOS[algo]
-    return getattr(importlib.import_module(package), name)
+    spec = ALGOS[algo]
+    return getattr(importlib.import_module(spec.package), spec.class_name)
 
 
 def sha256(data: bytes) -> str:
