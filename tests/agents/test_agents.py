@@ -324,10 +324,10 @@ def test_recurrent_ppo_trains_warm_starts_carries_memory_and_selects(tmp_path, t
 
     assert cli_main(["select", run, "--seeds", "2", "--quiet"]) == 0
     best = json.load(open(os.path.join(run, "best.json")))
-    assert cli_main(["train", "--resume", run, "--set", "total_timesteps=384", "--quiet"]) == 0  # resumes with its LSTM
-    assert json.load(open(os.path.join(run, "run.json")))["timesteps"] >= 384
     assert best["candidate"] in {r["candidate"] for r in csv.DictReader(open(os.path.join(run, "selection.csv")))}
     assert type(LearnedPolicy(run, which="best").model).__name__ == "RecurrentPPO"
+    assert cli_main(["train", "--resume", run, "--set", "total_timesteps=384", "--quiet"]) == 0  # resumes with its LSTM
+    assert json.load(open(os.path.join(run, "run.json")))["timesteps"] >= 384
 
 
 def test_tune_gives_the_same_study_with_parallel_trials(tmp_path, tiny_env_config):
