@@ -49,6 +49,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/verdict_sensitivity.py": ["--quick"],
         "benchmarks/lost_reset.py": ["--quick"],
         "benchmarks/constant_tails.py": ["--quick"],
+        "benchmarks/readiness.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]

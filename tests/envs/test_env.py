@@ -613,6 +613,20 @@ def test_wide_gyro_yamls_differ_only_in_the_gyro_step_range_and_their_centres():
     assert shipped.randomize == wide.randomize and dataclasses.replace(shipped, randomize=base.randomize) == base
 
 
+def test_train_lost_reset_cost_2_yaml_is_ppo_q_cost_2_env_with_the_reset_of_train_lost_reset():
+    import dataclasses
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+
+    scen = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "scenarios")
+    learner = env_config_from(os.path.join(scen, "train_lost_reset_cost_2.yaml"))
+    base = env_config_from(os.path.join(scen, "train_best_constant_q_hold_cost_2.yaml"))
+    reset = env_config_from(os.path.join(scen, "train_lost_reset.yaml"))
+    assert learner.lost_reset.enabled and learner.lost_reset == reset.lost_reset
+    assert dataclasses.replace(learner, lost_reset=base.lost_reset) == base  # nothing else differs
+
+
 def test_action_cost_subtracts_its_weight_times_the_mean_squared_clipped_action():
     """The same episode with and without action_cost: the filter runs the same (identical infos),
     and every reward drops by exactly action_cost * mean(clip(a)^2); action 0 pays nothing."""
