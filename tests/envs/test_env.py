@@ -627,6 +627,19 @@ def test_train_lost_reset_cost_2_yaml_is_ppo_q_cost_2_env_with_the_reset_of_trai
     assert dataclasses.replace(learner, lost_reset=base.lost_reset) == base  # nothing else differs
 
 
+def test_train_rmse_gain_cost_2_yaml_is_ppo_q_cost_2_env_with_the_reward_in_degrees():
+    import dataclasses
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+
+    scen = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "scenarios")
+    learner = env_config_from(os.path.join(scen, "train_rmse_gain_cost_2.yaml"))
+    base = env_config_from(os.path.join(scen, "train_best_constant_q_hold_cost_2.yaml"))
+    assert (learner.reward.kind, learner.reward.clip, learner.reward.action_cost) == ("rmse_gain", 200.0, 2.0)
+    assert dataclasses.replace(learner, reward=dataclasses.replace(learner.reward, kind="episode_gain", clip=None)) == base
+
+
 def test_action_cost_subtracts_its_weight_times_the_mean_squared_clipped_action():
     """The same episode with and without action_cost: the filter runs the same (identical infos),
     and every reward drops by exactly action_cost * mean(clip(a)^2); action 0 pays nothing."""
