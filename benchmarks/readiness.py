@@ -121,6 +121,8 @@ def main() -> None:
     ap.add_argument("--out", default=os.path.join(REPO, "results", "readiness.md"))
     ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 seeds, the constant and one learned run; not the benchmark")
     args = ap.parse_args()
+    if not 1 <= args.seeds <= 20:
+        ap.exit(2, f"error: --seeds {args.seeds}: 1 to 20 (the campaign it is checked against has 20 per scenario)\n")
     from raukf_gym.atomic import write_text_atomic
 
     os.environ.setdefault("RAUKF_GYM_THREADS", "1")  # one process per core
