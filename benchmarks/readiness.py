@@ -46,11 +46,7 @@ PARAMS = ("gamma", "chi2_threshold", "pf_threshold", "pf_cap_deg_h", "pf_refract
 def run_policy(label: str, scenario: str, n_seeds: int) -> dict:
     """One policy run on one scenario's first ``n_seeds`` seeds: RMSE per seed, the parameters at
     each step episode's onset, every post-hold decision's parameters, and early detections."""
-    from gymnasium.utils import seeding
-
-    from raukf_gym.envs.config import draw_scenario
-    from raukf_gym.envs.core import EnvCore
-    from raukf_gym.evaluation import load_suite, policy_from_spec, run_metrics, scenario_env_config
+    from raukf_gym.evaluation import load_suite, policy_from_spec, run_episodes, run_metrics, scenario_env_config
 
     suite = load_suite(SUITE)
     sc = next(s for s in suite.scenarios if s.name == scenario)
@@ -59,24 +55,16 @@ def run_policy(label: str, scenario: str, n_seeds: int) -> dict:
     policy = policy_from_spec(POLICIES[label], env_cfg)
     if hasattr(policy, "adapt_env"):
         env_cfg = policy.adapt_env(env_cfg)
-    core = EnvCore(env_cfg, len(seeds), lambda rng, options: draw_scenario(env_cfg, rng))
-    for i, s in enumerate(seeds):
-        core.reset_slot(i, seeding.np_random(int(s))[0], int(s), {"variant": "raukf"})
-    obs, state = core.reset_observation(), None
-    episode_start = np.ones(len(seeds), bool)
     params, detected, t_end = [], [], []
-    for _ in range(core.max_steps):
-        action, state = policy.predict(obs, state=state, episode_start=episode_start, deterministic=True)
-        episode_start[:] = False
-        # the parameters apply_action sets for this interval (in force while it runs)
-        obs, _, term, trunc = core.step(np.asarray(action, dtype=np.float64))
+
+    def record(core) -> None:  # the parameters apply_action set for the interval just run
         params.append(np.array([core.params[k][: len(seeds)] for k in PARAMS]))
         info = core.info_dict()
         detected.append(np.asarray(info["pf_detected"], bool))
         t_end.append(np.asarray(info["t_s"], float))
-        if (term | trunc).all():
-            break
-    rows = run_metrics(sc, core, [core.episode_records(i) for i in range(len(seeds))])
+
+    core, recs = run_episodes(env_cfg, policy, seeds, on_step=record)
+    rows = run_metrics(sc, core, recs)
     P, D, T = np.array(params), np.array(detected), np.array(t_end)  # (steps, params, seeds), (steps, seeds)
     at_onset, early = [], []
     hold_s = env_cfg.startup_hold_s

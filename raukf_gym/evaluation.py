@@ -541,8 +541,9 @@ def policy_labels(specs: Sequence[str]) -> dict[str, str]:
 # ---------------------------------------------------------------------------------------------
 
 
-def run_episodes(env_cfg: EnvConfig, policy, seeds: Sequence[int], scenario_fn=None) -> tuple[Any, list[np.ndarray]]:
-    """All ``seeds`` of one scenario for one policy in one batch; returns (core, per-seed records)."""
+def run_episodes(env_cfg: EnvConfig, policy, seeds: Sequence[int], scenario_fn=None, on_step=None) -> tuple[Any, list[np.ndarray]]:
+    """All ``seeds`` of one scenario for one policy in one batch; returns (core, per-seed records).
+    ``on_step(core)``, if given, runs after every decision interval (to read what was in force)."""
     from gymnasium.utils import seeding
 
     from raukf_gym.envs.core import EnvCore
@@ -558,6 +559,8 @@ def run_episodes(env_cfg: EnvConfig, policy, seeds: Sequence[int], scenario_fn=N
     for _ in range(core.max_steps):
         action, state = policy.predict(obs, state=state, episode_start=episode_start, deterministic=True)
         obs, _, term, trunc = core.step(np.asarray(action, dtype=np.float64))
+        if on_step is not None:
+            on_step(core)
         episode_start[:] = False
         done |= term | trunc
         if done.all():
