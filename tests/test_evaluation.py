@@ -32,6 +32,10 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
     assert reset_3.scenarios == holdout.scenarios and reset_3.all_seeds() == holdout_3.all_seeds() and reset_3.env_config == reset.env_config
     val_reset = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_lost_reset.yaml"))  # the selection episodes of runs/ppo_lost_reset
     assert val_reset.scenarios == val.scenarios and val_reset.all_seeds(50) == val.all_seeds(50) and val_reset.env_config == reset.env_config
+    val_dt25 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_dt25.yaml"))  # the selection episodes of runs/ppo_dt25
+    holdout_3_dt25 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_3_dt25.yaml"))  # the tenth pass's decision suite
+    assert val_dt25.scenarios == val.scenarios and val_dt25.all_seeds(50) == val.all_seeds(50) and val_dt25.env_config.endswith("train_dt25.yaml")
+    assert holdout_3_dt25.scenarios == holdout.scenarios and holdout_3_dt25.all_seeds() == holdout_3.all_seeds() and holdout_3_dt25.env_config == val_dt25.env_config
     kinds = {k for s in test.scenarios if s.randomize is not None for k in s.randomize.faults.kinds if s.randomize.faults.probability > 0}
     assert {"gyro_bias_step", "gyro_bias_ramp", "mag_scale"} <= kinds  # issue 11: trained-size process and scale faults
     assert any(s.randomize is not None and s.randomize.mag_sigma_nT[0] >= 600.0 for s in test.scenarios)  # an R mismatch

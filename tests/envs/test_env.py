@@ -627,6 +627,49 @@ def test_train_lost_reset_cost_2_yaml_is_ppo_q_cost_2_env_with_the_reset_of_trai
     assert dataclasses.replace(learner, lost_reset=base.lost_reset) == base  # nothing else differs
 
 
+def test_train_dt25_yamls_are_their_bases_with_a_decision_every_25_s():
+    import dataclasses
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+
+    scen = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "scenarios")
+    for name, base_name in (("train_dt25_cost_2.yaml", "train_best_constant_q_hold_cost_2.yaml"), ("train_dt25.yaml", "train.yaml")):
+        cfg = env_config_from(os.path.join(scen, name))
+        base = env_config_from(os.path.join(scen, base_name))
+        assert (cfg.decision_interval_s, base.decision_interval_s) == (25.0, 100.0)
+        assert dataclasses.replace(cfg, decision_interval_s=100.0) == base  # nothing else differs
+        assert cfg.max_episode_steps == 4 * base.max_episode_steps
+
+
+def test_a_constant_action_runs_the_same_filter_at_any_decision_interval():
+    """The tenth pass of issue 11 scores the constant in a 25-s env as the suites score it at 100 s:
+    with the same action on every decision, the interval must not change a single estimate."""
+    import dataclasses
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+    from raukf_gym.evaluation import run_episodes
+
+    class Zero:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.zeros((obs.shape[0], 6)), state
+
+    path = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "scenarios", "train_dt25_cost_2.yaml")
+    dt25 = env_config_from(path, episode_duration_s=3000.0, startup_hold_s=1000.0, record=True)
+    seeds = [11, 12, 13]
+    core25, recs25 = run_episodes(dt25, Zero(), seeds)
+    core100, recs100 = run_episodes(dataclasses.replace(dt25, decision_interval_s=100.0), Zero(), seeds)
+    assert (core25.max_steps, core100.max_steps, core25.action_dim) == (120, 30, 6)
+    for a, b in zip(recs25, recs100):
+        assert a.shape == b.shape == (3000, a.shape[1])
+        np.testing.assert_array_equal(a, b)
+    moved = Zero()
+    moved.predict = lambda obs, state=None, episode_start=None, deterministic=True: (np.full((obs.shape[0], 6), 0.5), state)
+    _, recs_moved = run_episodes(dt25, moved, seeds)
+    assert not np.array_equal(recs_moved[0], recs25[0])  # the records do see the action
+
+
 def test_train_rmse_gain_cost_2_yaml_is_ppo_q_cost_2_env_with_the_reward_in_degrees():
     import dataclasses
     import os
