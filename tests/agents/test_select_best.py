@@ -123,3 +123,53 @@ def test_select_refuses_bad_input_in_one_line(two_runs, tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error:") and msg in err[0], err
     assert not (two_runs / "tiny__0" / "selection.csv").exists()
+
+
+def test_select_on_workers_scores_each_policy_as_a_job_and_writes_what_one_worker_writes(two_runs, tmp_path, capsys):
+    """With --workers 2 every distinct policy of every run is a job, the action-0 reference one job
+    for both runs (same env, same suite), and each run's selection.csv and best model are those of
+    the one-after-the-other selection."""
+    import torch
+    from raukf_gym.agents.select_best import _plan, _policy_keys, select_run
+
+    from raukf_gym.policy_io import load_model, read_policy_files
+
+    parallel, serial = tmp_path / "parallel", tmp_path / "serial"
+    shutil.copytree(two_runs, parallel)
+    shutil.copytree(two_runs, serial)
+    n_jobs = 1 + sum(len(_policy_keys(_plan(str(parallel / run)))) for run in ("tiny__0", "tiny__1"))
+    assert cli_main(["select", str(parallel), "--seeds", "1", "--workers", "2"]) == 0
+    out = capsys.readouterr().out
+    assert f"select: 2 of 2 runs selected; {n_jobs} jobs on local (2 workers): {n_jobs} completed" in out
+    assert sorted(line.split(":")[0] for line in out.splitlines() if line.startswith("[select]")) == ["[select] tiny__0", "[select] tiny__1"]
+    for run in ("tiny__0", "tiny__1"):
+        select_run(str(serial / run), 1, None, None, "test")
+        for name in ("selection.csv", "best_vecnormalize.pkl"):
+            assert (parallel / run / name).read_bytes() == (serial / run / name).read_bytes(), (run, name)
+        # the model's weights (an untrained winner's zip is rebuilt, its timestamps differ)
+        weights = [load_model(read_policy_files(str(d / run), "best")).policy.state_dict() for d in (parallel, serial)]
+        assert weights[0].keys() == weights[1].keys() and all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+        best_parallel, best_serial = (json.load(open(d / run / "best.json")) for d in (parallel, serial))
+        assert best_parallel.pop("selected_by").startswith("raukf-gym select") and best_serial.pop("selected_by") == "test"
+        assert best_parallel == best_serial
+
+
+def test_a_run_whose_policy_fails_to_score_is_reported_and_the_others_are_selected(two_runs, tmp_path, monkeypatch, capsys):
+    import raukf_gym.agents.select_best as select_best
+
+    parent = tmp_path / "copy"
+    shutil.copytree(two_runs, parent)
+    real = select_best.score_policy
+
+    def fails_on_run_1(run_dir, key, seeds, suite_path):
+        if run_dir.endswith("tiny__1") and key == "untrained":
+            raise RuntimeError("scoring broke")
+        return real(run_dir, key, seeds, suite_path)
+
+    monkeypatch.setattr(select_best, "score_policy", fails_on_run_1)
+    monkeypatch.setenv("RAUKF_GYM_LOCAL_INPROCESS", "1")  # one worker, jobs run in this process: the patch holds
+    assert cli_main(["select", str(parent), "--seeds", "1"]) == 1
+    out = capsys.readouterr().out
+    assert "[select] tiny__1: FAILED: tiny__1:untrained: RuntimeError: scoring broke" in out and "select: 1 of 2 runs selected" in out
+    assert (parent / "tiny__0" / "selection.csv").exists() and not (parent / "tiny__1" / "selection.csv").exists()
+    assert (parent / "tiny__1" / "best.json").read_bytes() == (two_runs / "tiny__1" / "best.json").read_bytes()  # untouched
