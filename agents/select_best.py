@@ -60,18 +60,18 @@ def _run_args(run_dir: str):
     return load_args(Args, saved, [])
 
 
-def _untrained(files) -> tuple:
+def _untrained(files):
     """The warm-started, untrained policy (action 0 for every observation): ``files``' model with
-    its action head zeroed, as ``train`` starts it (``zero_mean_action``); returns (its files, the
-    model). A run keeps no copy of it once a selection has replaced its first best model, and a
-    later selection must still be able to fall back to it."""
+    its action head zeroed, as ``train`` starts it (``zero_mean_action``). A run keeps no copy of it
+    once a selection has replaced its first best model, and a later selection must still be able
+    to fall back to it."""
     from raukf_gym.agents.train import zero_mean_action
 
-    from raukf_gym.policy_io import load_model, with_model
+    from raukf_gym.policy_io import load_model
 
     untrained = load_model(files)  # a fresh copy: the saved policy itself stays as it is
     zero_mean_action(untrained)
-    return with_model(files, untrained), untrained
+    return untrained
 
 
 def _plan(run_dir: str) -> list[tuple]:
@@ -116,7 +116,7 @@ def score_policy(run_dir: str, key: str, seeds: int, suite_path: str | None) -> 
     candidates = dict(_candidates(run_dir))
     if key == "untrained":
         files = list(candidates.values())[-1]
-        model, timesteps = _untrained(files)[1], 0
+        model, timesteps = _untrained(files), 0
     else:
         files = candidates[key]
         model = load_model(files)
@@ -130,7 +130,7 @@ def _finish(run_dir: str, plan: list[tuple], scored: dict, ref: dict, setting: t
     from raukf_gym.agents.train import validation_fields, write_metrics
 
     from raukf_gym.atomic import write_json_atomic
-    from raukf_gym.policy_io import copy_policy
+    from raukf_gym.policy_io import copy_policy, with_model
 
     _, _, suite_path, tol = setting
     rows, best = [], None
@@ -143,7 +143,9 @@ def _finish(run_dir: str, plan: list[tuple], scored: dict, ref: dict, setting: t
             best = (row, files)
     write_metrics(os.path.join(run_dir, "selection.csv"), rows)
     row, files = best
-    copy_policy(files if files is not None else _untrained(plan[-1][1])[0], run_dir, "best")
+    if files is None:  # the untrained policy: its model bytes rebuilt from the last saved policy's
+        files = with_model(plan[-1][1], _untrained(plan[-1][1]))
+    copy_policy(files, run_dir, "best")
     out = {**row, "selected_by": command, "eval_seeds": seeds, "selection_tolerance": tol, "suite": suite_path}
     write_json_atomic(os.path.join(run_dir, "best.json"), out)
     return out
@@ -176,7 +178,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(ns: argparse.Namespace, command: str) -> int:
-    from raukf_gym.campaign import Job, check_backend_arguments, run_campaign
+    from raukf_gym.campaign import Job, JobResult, check_backend_arguments, run_campaign
     from raukf_gym.evaluation import _run_config, load_suite, run_dirs_of
     from raukf_gym.paths import resolve_input
 
@@ -229,7 +231,7 @@ def run(ns: argparse.Namespace, command: str) -> int:
                 try:
                     v = _finish(r, plans[r], scored, results[reference_of[r]].value[1], settings[r], ns.seeds, command)
                 except Exception as exc:  # e.g. a full disk: this run fails, the others go on
-                    bad = [type(res)(f"{os.path.basename(r)}: writing its selection", False, error=f"{type(exc).__name__}: {exc}")]
+                    bad = [JobResult(f"{os.path.basename(r)}: writing its selection", False, error=f"{type(exc).__name__}: {exc}")]
             if bad:
                 failed_runs.append(r)
                 print(f"[select] {os.path.basename(r)}: FAILED: {bad[0].key}: {bad[0].error}", flush=True)
