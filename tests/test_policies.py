@@ -11,6 +11,7 @@ import raukf_gym  # noqa: F401
 from raukf_gym.envs.config import ActionParam, EnvConfig
 from raukf_gym.envs.post import N_ACTION_ROWS, map_actions
 from raukf_gym.policies import ConstantPolicy, make_policy
+from raukf_gym.validation import ConfigError
 
 SHORT = dict(episode_duration_s=300.0, decision_interval_s=50.0, startup_hold_s=0.0)
 
@@ -84,6 +85,33 @@ def test_compiled_action_map_equals_the_documented_one(log):
     # the inverse
     v = p.to_value(np.clip(a, -1, 1), 15.0)
     np.testing.assert_allclose(p.to_action(v, 15.0), np.clip(a, -1, 1), atol=1e-12)
+
+
+@pytest.mark.parametrize("log", [True, False])
+def test_a_one_sided_range_never_leaves_its_side_of_the_center(log):
+    """center == lo: actions <= 0 all give the center, > 0 the documented map up to hi; center ==
+    hi the mirror image. The inverse (the observation's action-scale settings) stays finite: a
+    value past the empty side (the paper value held at the start) is -1 or 1."""
+    from raukf_gym.envs.post import _to_action
+
+    a = np.linspace(-1.5, 1.5, 31)
+    up = ActionParam(True, 4.0, 1000.0, log, 4.0)
+    down = ActionParam(True, 100.0, 400.0, log, 400.0)
+    for p, row in ((up, 1), (down, 5)):
+        p.check("action.x")
+        params, _ = _map(a, row, p, p.center)
+        np.testing.assert_allclose(params[row], p.to_value(np.clip(a, -1, 1), p.center), rtol=1e-12)
+    np.testing.assert_array_equal(up.to_value(a[a <= 0], 4.0), 4.0)
+    np.testing.assert_array_equal(down.to_value(a[a >= 0], 400.0), 400.0)
+    assert up.to_value(1.0, 4.0) == pytest.approx(1000.0) and down.to_value(-1.0, 400.0) == pytest.approx(100.0)
+    # inverse, on the open side and past the empty one
+    np.testing.assert_allclose(up.to_action(np.array([4.0, 1000.0, 2.0]), 4.0), [0.0, 1.0, -1.0], atol=1e-12)
+    np.testing.assert_allclose(down.to_action(np.array([400.0, 100.0, 1000.0]), 400.0), [0.0, -1.0, 1.0], atol=1e-12)
+    for p, vs in ((up, (4.0, 1000.0, 2.0)), (down, (400.0, 100.0, 1000.0))):
+        got = [_to_action(v, p.lo, p.hi, log, p.center) for v in vs]
+        np.testing.assert_allclose(got, p.to_action(np.array(vs), p.center), atol=1e-12)
+    with pytest.raises(ConfigError, match="center = 3.0 is out of range: allowed lo = 4.0 <= center <= hi = 1000.0"):
+        ActionParam(True, 4.0, 1000.0, log, 3.0).check("action.x")
 
 
 def test_the_process_fault_threshold_is_off_at_action_zero():

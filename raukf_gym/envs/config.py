@@ -34,6 +34,9 @@ class ActionParam:
       maps to ``hi * (lo / hi) ** a``, from ``hi`` (hardly ever in effect) at ``a -> 0+`` down to
       ``lo`` at ``a = 1``.
 
+    One-sided: ``center`` may equal ``lo`` (actions below 0 all map to ``center``: the parameter
+    never goes below action 0's value) or ``hi`` (it never goes above it).
+
     ``hold``: during ``startup_hold_s`` the parameter keeps the filter config's value whatever the
     action (settings that can make the acquisition of the initial error converge wrong); else the
     action's value is in force from the first decision. ``hold_value: center`` holds it at the
@@ -53,8 +56,8 @@ class ActionParam:
     def check(self, where: str) -> None:
         if not self.lo < self.hi:
             raise ConfigError(f"{where}: lo = {self.lo} must be < hi = {self.hi}")
-        if self.center is not None and not self.lo < self.center < self.hi:
-            raise ConfigError(f"{where}.center = {self.center} is out of range: allowed lo = {self.lo} < center < hi = {self.hi}")
+        if self.center is not None and not self.lo <= self.center <= self.hi:
+            raise ConfigError(f"{where}.center = {self.center} is out of range: allowed lo = {self.lo} <= center <= hi = {self.hi}")
 
     def to_value(self, a: np.ndarray, center: float) -> np.ndarray:
         a = np.asarray(a, dtype=float)
@@ -71,9 +74,15 @@ class ActionParam:
             with np.errstate(divide="ignore", invalid="ignore"):
                 return np.where(np.isfinite(v), np.log(np.clip(v, self.lo, self.hi) / self.hi) / np.log(self.lo / self.hi), 0.0)
         c = self.center if self.center is not None else center
-        if self.log:
-            return np.where(v >= c, np.log(v / c) / np.log(self.hi / c), -np.log(v / c) / np.log(self.lo / c))
-        return np.where(v >= c, (v - c) / (self.hi - c), (v - c) / (c - self.lo))
+        # a one-sided range (center at lo or hi) has no span on that side: a value past it is -1 or 1
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if self.log:
+                up, down = np.log(v / c) / np.log(self.hi / c), -np.log(v / c) / np.log(self.lo / c)
+            else:
+                up, down = (v - c) / (self.hi - c), (v - c) / (c - self.lo)
+        up = up if self.hi > c else np.where(v > c, 1.0, 0.0)
+        down = down if self.lo < c else np.full_like(v, -1.0)
+        return np.where(v >= c, up, down)
 
 
 #: the adaptation parameters an action can set, in action order (the learned ones)
@@ -334,8 +343,8 @@ class EnvConfig:
             )
         for name, value in self.centers().items():
             p = getattr(self.action, name)
-            if p.learn and not p.off_at_zero and not p.lo < value < p.hi:
-                raise ConfigError(f"{where}.action.{name}: the filter config value {value:g} (action 0) is out of range: allowed lo = {p.lo:g} < value < hi = {p.hi:g}")
+            if p.learn and not p.off_at_zero and not p.lo <= value <= p.hi:
+                raise ConfigError(f"{where}.action.{name}: the filter config value {value:g} (action 0) is out of range: allowed lo = {p.lo:g} <= value <= hi = {p.hi:g}")
         if self.action.mu.learn and self.action.mu.hi > self.filter.mu_max:
             raise ConfigError(f"{where}.action.mu.hi = {self.action.mu.hi} is out of range: allowed <= filter.mu_max = {self.filter.mu_max}")
 

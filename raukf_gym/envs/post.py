@@ -136,13 +136,13 @@ def _to_action(v, lo, hi, log, c, off0=False):
         if not np.isfinite(v):
             return 0.0
         return np.log(min(max(v, lo), hi) / hi) / np.log(lo / hi)
-    if log:
-        if v >= c:
-            return np.log(v / c) / np.log(hi / c)
-        return -np.log(v / c) / np.log(lo / c)
     if v >= c:
-        return (v - c) / (hi - c)
-    return (v - c) / (c - lo)
+        if hi <= c:  # one-sided: nothing above the center
+            return 1.0 if v > c else 0.0
+        return np.log(v / c) / np.log(hi / c) if log else (v - c) / (hi - c)
+    if lo >= c:  # one-sided: nothing below the center (e.g. the paper value held at the start)
+        return -1.0
+    return -np.log(v / c) / np.log(lo / c) if log else (v - c) / (c - lo)
 
 
 @njit(cache=True)

@@ -670,6 +670,51 @@ def test_a_constant_action_runs_the_same_filter_at_any_decision_interval():
     assert not np.array_equal(recs_moved[0], recs25[0])  # the records do see the action
 
 
+def test_the_one_sided_env_is_the_dt25_env_whose_closed_side_is_the_constant_exactly():
+    """train_dt25_one_sided.yaml (the eleventh pass of issue 11) is train_dt25_cost_2.yaml with each
+    range cut at action 0's value on the side that slows the answer to a process fault, and no action
+    cost. Any action on the closed side runs the constant's filter to the last bit; the open side moves
+    it; the observation stays finite while the start-up hold keeps the paper values below the range."""
+    import dataclasses
+    import os
+
+    from raukf_gym.envs.config import env_config_from
+    from raukf_gym.evaluation import run_episodes
+
+    scen = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "scenarios")
+    one = env_config_from(os.path.join(scen, "train_dt25_one_sided.yaml"))
+    base = env_config_from(os.path.join(scen, "train_dt25_cost_2.yaml"))
+    assert (one.reward.action_cost, base.reward.action_cost) == (0.0, 2.0)
+    assert dataclasses.replace(one, action=base.action, reward=base.reward) == base  # nothing else differs
+    up, down = ("gamma", "chi2_threshold", "pf_cap_deg_h", "q_max_ratio"), ("pf_threshold", "pf_refractory_s")
+    for name in up + down:
+        p, q = getattr(one.action, name), getattr(base.action, name)
+        assert p.center == q.center and (p.lo, p.hi) == ((p.center, q.hi) if name in up else (q.lo, p.center))
+    assert one.centers() == base.centers()
+
+    class Fixed:
+        def __init__(self, a):
+            self.a = np.asarray(a, float)
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.broadcast_to(self.a, (obs.shape[0], 6)).copy(), state
+
+    short = dict(episode_duration_s=2000.0, startup_hold_s=500.0, record=True)
+    closed = [-0.7, -0.2, 0.5, -0.4, 0.6, -1.0]  # the closed side of every parameter
+    seeds = [21, 22]
+    _, recs_zero = run_episodes(env_config_from(os.path.join(scen, "train_dt25_one_sided.yaml"), **short), Fixed(np.zeros(6)), seeds)
+    core, recs_closed = run_episodes(env_config_from(os.path.join(scen, "train_dt25_one_sided.yaml"), **short), Fixed(closed), seeds)
+    for a, b in zip(recs_zero, recs_closed):
+        np.testing.assert_array_equal(a, b)
+    _, recs_open = run_episodes(env_config_from(os.path.join(scen, "train_dt25_one_sided.yaml"), **short), Fixed(-np.asarray(closed)), seeds)
+    assert not np.array_equal(recs_open[0], recs_zero[0])
+    env = gym.make("raukf_gym/RAUKF-v2", config=env_config_from(os.path.join(scen, "train_dt25_one_sided.yaml"), episode_duration_s=2000.0, startup_hold_s=500.0))
+    obs, _ = env.reset(seed=3)
+    for _ in range(30):  # through the hold (paper gamma 0.01 < lo) and after it
+        obs, _, _, _, _ = env.step(np.asarray(closed, np.float32))
+        assert np.all(np.isfinite(obs))
+
+
 def test_train_rmse_gain_cost_2_yaml_is_ppo_q_cost_2_env_with_the_reward_in_degrees():
     import dataclasses
     import os
