@@ -57,8 +57,9 @@ class RAUKFEnv(gym.Env):
     the gyro-bias and attitude covariance when its detector declares a gyro-bias change; with it
     off the detector still runs (at the filter config's threshold) and its statistics are observed.
     Ranges, centres and which entries are learned come from ``EnvConfig.action``; a parameter that
-    is not learned stays at the filter config value and is left out of the action. Values outside
-    [-1, 1] are clipped; NaN or inf raise ``ValueError`` naming the entry.
+    is not learned stays at the filter config value and is left out of the action. A range whose
+    ``lo`` or ``hi`` equals its ``center`` is one-sided: every action on that side gives the centre.
+    Values outside [-1, 1] are clipped; NaN or inf raise ``ValueError`` naming the entry.
 
     The Q ceiling (beyond the paper) answers an R that is too small: the filter's R is built for
     300 nT while the episode's noise may be 3x that, and the Q adaptation then reads the excess
