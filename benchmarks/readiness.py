@@ -18,7 +18,6 @@ to 1e-6 (checked). No decision is taken here; it explains one taken before.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import os
 import sys
@@ -29,6 +28,8 @@ import numpy as np
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
+
+from benchmarks.campaign_args import parse_campaign_args  # noqa: E402
 
 SUITE = os.path.join(REPO, "configs", "scenarios", "validation_lost_reset.yaml")
 RUNS = os.path.join(REPO, "results", "validation_lost_reset_final", "runs.csv")
@@ -103,17 +104,10 @@ def fmt(v: float) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--seeds", type=int, default=20, help="seeds per scenario (the campaign's 20)")
-    ap.add_argument("--out", default=os.path.join(REPO, "results", "readiness.md"))
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 seeds, the constant and one learned run; not the benchmark")
-    args = ap.parse_args()
-    if not 1 <= args.seeds <= 20:
-        ap.exit(2, f"error: --seeds {args.seeds}: 1 to 20 (the campaign it is checked against has 20 per scenario)\n")
+    quick = "a smoke run (tests): 2 seeds, the constant and one learned run; not the benchmark"
+    args = parse_campaign_args(__doc__.split("\n\n")[0], os.path.join(REPO, "results", "readiness.md"), quick)
     from raukf_gym.atomic import write_text_atomic
 
-    os.environ.setdefault("RAUKF_GYM_THREADS", "1")  # one process per core
     labels = list(POLICIES)
     if args.quick:
         labels, args.seeds = labels[:2], 2

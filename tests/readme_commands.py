@@ -50,6 +50,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/lost_reset.py": ["--quick"],
         "benchmarks/constant_tails.py": ["--quick"],
         "benchmarks/readiness.py": ["--quick"],
+        "benchmarks/detection_triggered.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]

@@ -1,0 +1,161 @@
+"""The clairvoyant switch's setting, triggered by the filter's own process-fault detector: the best
+constant with less R scaling (or faster Q adaptation) for a while after each detection, on the
+selection episodes of ``configs/scenarios/validation_dt25.yaml`` (a decision every 25 s).
+
+    python benchmarks/detection_triggered.py    # -> results/detection_triggered.md (about 1 minute on 2 cores)
+
+``suite_headroom.md`` switches the chi-square threshold to 1000 at a gyro-bias step's true onset
+(the truth: a bound, not a policy) and takes ``large_gyro_bias_step`` from 5.39 to 1.87 deg. No
+learner has found that answer (passes 2-11 of issue 11, results/README.md). This asks whether
+the observation can trigger it at all: each rule reads only the observation entry
+``pf_since_detection`` and sets the changed values while the last detection is less than its
+window ago, the best constant otherwise. Per rule and scenario: the mean RMSE and the mean
+fault-window maximum as ratios to the constant's, and the share of decisions on which the rule
+was on. The constant's RMSE must equal ``evaluate``'s in
+``results/validation_one_sided_final/runs.csv`` to 1e-6 (checked). No decision rests on it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+from benchmarks.campaign_args import parse_campaign_args  # noqa: E402
+
+SUITE = os.path.join(REPO, "configs", "scenarios", "validation_dt25.yaml")
+RUNS = os.path.join(REPO, "results", "validation_one_sided_final", "runs.csv")
+CONSTANT = os.path.join(REPO, "results", "tuning", "best_constant.json")
+#: label -> (the values changed while on, the window after a detection [s])
+RULES: dict[str, tuple[dict, float]] = {
+    "threshold 1000 for 1000 s after a detection": ({"chi2_threshold": 1000.0}, 1000.0),
+    "threshold 1000 for 300 s after a detection": ({"chi2_threshold": 1000.0}, 300.0),
+    "threshold 30 for 1000 s after a detection": ({"chi2_threshold": 30.0}, 1000.0),
+    "gamma 0.3 for 1000 s after a detection": ({"gamma": 0.3}, 1000.0),
+}
+
+
+class AfterDetection:
+    """The best constant, with ``changes`` while the last process-fault detection is less than
+    ``window_s`` ago (observation entry ``pf_since_detection`` only). SB3's predict signature;
+    counts the decisions on which it was on."""
+
+    def __init__(self, env_cfg, values: dict, changes: dict, window_s: float):
+        from raukf_gym.envs.layout import OBS_INDEX, PF_SINCE_DECADES, PF_SINCE_SCALE_S
+        from raukf_gym.policies import ConstantPolicy
+
+        self.variant = "raukf"
+        self._off = ConstantPolicy(env_cfg=env_cfg, **values)._a
+        self._on = ConstantPolicy(env_cfg=env_cfg, **{**values, **changes})._a
+        self._i_since = OBS_INDEX["pf_since_detection"]
+        self._since_on = math.log10(1.0 + window_s / PF_SINCE_SCALE_S) / PF_SINCE_DECADES  # the entry's scale
+        self.decisions_on = self.decisions = 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(observation)
+        batch = obs.reshape(1, -1) if obs.ndim == 1 else obs
+        on = batch[:, self._i_since] < self._since_on
+        self.decisions_on += int(on.sum())
+        self.decisions += on.size
+        a = np.where(on[:, None], self._on[None], self._off[None]).astype(np.float32)
+        return (a[0] if obs.ndim == 1 else a), state
+
+
+def run_rule(label: str, scenario: str, n_seeds: int) -> dict:
+    """One rule (or ``constant``) on one scenario's first ``n_seeds`` selection seeds."""
+    from raukf_gym.evaluation import load_suite, run_scenario
+    from raukf_gym.policies import ConstantPolicy
+
+    suite = load_suite(SUITE)
+    sc = next(s for s in suite.scenarios if s.name == scenario)
+    seeds = suite.scenario_seeds(scenario, n_seeds)
+    with open(CONSTANT) as fh:
+        values = json.load(fh)["values"]
+    made = []
+
+    def make(env_cfg):
+        p = ConstantPolicy(env_cfg=env_cfg, **values) if label == "constant" else AfterDetection(env_cfg, values, *RULES[label])
+        made.append(p)
+        return p
+
+    rows = run_scenario(suite, sc, make, label, seeds)
+    p = made[0]
+    return {
+        "label": label,
+        "scenario": scenario,
+        "seeds": [int(s) for s in seeds],
+        "rmse": [float(r["attitude_rmse_deg"]) for r in rows],
+        "fw_max": [float(r["fault_window_max_deg"]) for r in rows],
+        "on": p.decisions_on / p.decisions if isinstance(p, AfterDetection) and p.decisions else 0.0,
+    }
+
+
+def evaluate_rmse() -> dict[tuple[str, int], float]:
+    """(scenario, seed) -> the best constant's RMSE in validation_one_sided_final's runs.csv."""
+    with open(RUNS) as fh:
+        return {(r["scenario"], int(r["seed"])): float(r["attitude_rmse_deg"]) for r in csv.DictReader(fh) if r["policy"] == "best_constant"}
+
+
+def main() -> None:
+    quick = "a smoke run (tests): 1 seed, the first rule; not the benchmark"
+    args = parse_campaign_args(__doc__.split("\n\n")[0], os.path.join(REPO, "results", "detection_triggered.md"), quick)
+    from raukf_gym.atomic import write_text_atomic
+    from raukf_gym.evaluation import load_suite
+
+    labels = ["constant", *RULES]
+    if args.quick:
+        labels, args.seeds = labels[:2], 1
+    scenarios = [s.name for s in load_suite(SUITE).scenarios]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.workers) as pool:
+        res = [f.result() for f in [pool.submit(run_rule, lab, sc, args.seeds) for lab in labels for sc in scenarios]]
+    el = time.perf_counter() - t0
+    ref = evaluate_rmse()
+    for r in res:
+        if r["label"] != "constant":
+            continue
+        for s, v in zip(r["seeds"], r["rmse"]):  # the control: these are evaluate's episodes
+            want = ref[(r["scenario"], s)]
+            if abs(v - want) > 1e-6 * max(1.0, want):
+                raise SystemExit(f"error: the constant on {r['scenario']} seed {s} gives {v!r} deg, evaluate's runs.csv {want!r}; nothing written")
+    by = {(r["label"], r["scenario"]): r for r in res}
+    const_sum = sum(np.mean(by[("constant", sc)]["rmse"]) for sc in scenarios)
+    lines = [
+        "# The clairvoyant switch's setting, triggered by the process-fault detector",
+        "",
+        f"Made by `python benchmarks/detection_triggered.py{' --quick' if args.quick else ''}` on {time.strftime('%Y-%m-%d')} in {el:.0f} s. "
+        f"The best constant and rules that change it for a while after each process-fault detection (observation only), on the first "
+        f"{args.seeds} seeds per scenario of `configs/scenarios/validation_dt25.yaml` (a decision every 25 s; the episodes on which "
+        "`select` scored `runs/ppo_one_sided`). The constant's RMSE equals `results/validation_one_sided_final/runs.csv` to 1e-6 "
+        "(checked). Cells: the rule's mean RMSE / the constant's, then the mean fault-window maximum / the constant's where the "
+        "scenario has a fault, then the share of decisions on which the rule was on. Found after the eleventh pass's decision; no "
+        "decision rests on it.",
+        "",
+        "| rule | suite mean [deg] (x constant) | " + " | ".join(f"`{sc}`" for sc in scenarios) + " |",
+        "|" + "---|" * (2 + len(scenarios)),
+    ]
+    for lab in labels:
+        s = sum(np.mean(by[(lab, sc)]["rmse"]) for sc in scenarios)
+        cells = [f"{s / len(scenarios):.4g} ({s / const_sum:.3f})"]
+        for sc in scenarios:
+            r, c = by[(lab, sc)], by[("constant", sc)]
+            cell = f"{np.mean(r['rmse']) / np.mean(c['rmse']):.3f}"
+            if np.all(np.isfinite(c["fw_max"])):
+                cell += f", {np.mean(r['fw_max']) / np.mean(c['fw_max']):.3f}"
+            cells.append(cell + f"; on {r['on']:.2f}")
+        lines.append("| " + " | ".join([lab, *cells]) + " |")
+    write_text_atomic(args.out, "\n".join(lines) + "\n")
+    print(f"wrote {args.out} ({el:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
