@@ -11,7 +11,9 @@ the observation can trigger it at all: each rule reads only the observation entr
 ``pf_since_detection`` and sets the changed values while the last detection is less than its
 window ago, the best constant otherwise. Per rule and scenario: the mean RMSE and the mean
 fault-window maximum as ratios to the constant's, and the share of decisions on which the rule
-was on. The constant's RMSE must equal ``evaluate``'s in
+was on. A second table asks whether the timing is what the detector misses: the clairvoyant
+switch itself (threshold 1000 for 1000 s, reading the true onset: a bound, not a policy), started
+0-400 s after the onset, on the two gyro-bias-step scenarios. The constant's RMSE must equal ``evaluate``'s in
 ``results/validation_one_sided_final/runs.csv`` to 1e-6 (checked). No decision rests on it.
 """
 
@@ -42,6 +44,11 @@ RULES: dict[str, tuple[dict, float]] = {
     "threshold 30 for 1000 s after a detection": ({"chi2_threshold": 30.0}, 1000.0),
     "gamma 0.3 for 1000 s after a detection": ({"gamma": 0.3}, 1000.0),
 }
+
+#: the clairvoyant switch of suite_headroom.md (changes, window [s]) and the delays after the true onset [s]
+SWITCH: tuple[dict, float] = ({"chi2_threshold": 1000.0}, 1000.0)
+SWITCH_DELAYS_S = (0.0, 50.0, 100.0, 200.0, 400.0)
+SWITCH_SCENARIOS = ("gyro_bias_step", "large_gyro_bias_step")
 
 
 class AfterDetection:
@@ -83,7 +90,14 @@ def run_rule(label: str, scenario: str, n_seeds: int) -> dict:
     made = []
 
     def make(env_cfg):
-        p = ConstantPolicy(env_cfg=env_cfg, **values) if label == "constant" else AfterDetection(env_cfg, values, *RULES[label])
+        if label == "constant":
+            p = ConstantPolicy(env_cfg=env_cfg, **values)
+        elif label.startswith("switch+"):
+            from benchmarks.suite_headroom import OnsetSwitch
+
+            p = OnsetSwitch(env_cfg, values, *SWITCH, seeds, delay_s=float(label[len("switch+") :]))
+        else:
+            p = AfterDetection(env_cfg, values, *RULES[label])
         made.append(p)
         return p
 
@@ -105,19 +119,31 @@ def evaluate_rmse() -> dict[tuple[str, int], float]:
         return {(r["scenario"], int(r["seed"])): float(r["attitude_rmse_deg"]) for r in csv.DictReader(fh) if r["policy"] == "best_constant"}
 
 
+def switch_row(by: dict, label: str, name: str) -> str:
+    """A row of the late-switch table: per step scenario, mean RMSE and fault-window maximum, each x the constant's."""
+
+    def cell(sc: str) -> str:
+        r, c = by[(label, sc)], by[("constant", sc)]
+        m, f = np.mean(r["rmse"]), np.mean(r["fw_max"])
+        return f"{m:.4g} ({m / np.mean(c['rmse']):.3f}); {f:.4g} ({f / np.mean(c['fw_max']):.3f})"
+
+    return "| " + " | ".join([name, *(cell(sc) for sc in SWITCH_SCENARIOS)]) + " |"
+
+
 def main() -> None:
     quick = "a smoke run (tests): 1 seed, the first rule; not the benchmark"
     args = parse_campaign_args(__doc__.split("\n\n")[0], os.path.join(REPO, "results", "detection_triggered.md"), quick)
     from raukf_gym.atomic import write_text_atomic
     from raukf_gym.evaluation import load_suite
 
-    labels = ["constant", *RULES]
+    labels, delays = ["constant", *RULES], SWITCH_DELAYS_S
     if args.quick:
-        labels, args.seeds = labels[:2], 1
+        labels, delays, args.seeds = labels[:2], delays[:1], 1
     scenarios = [s.name for s in load_suite(SUITE).scenarios]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
-        res = [f.result() for f in [pool.submit(run_rule, lab, sc, args.seeds) for lab in labels for sc in scenarios]]
+        jobs = [(lab, sc) for lab in labels for sc in scenarios] + [(f"switch+{d:g}", sc) for d in delays for sc in SWITCH_SCENARIOS]
+        res = [f.result() for f in [pool.submit(run_rule, lab, sc, args.seeds) for lab, sc in jobs]]
     el = time.perf_counter() - t0
     ref = evaluate_rmse()
     for r in res:
@@ -153,6 +179,17 @@ def main() -> None:
                 cell += f", {np.mean(r['fw_max']) / np.mean(c['fw_max']):.3f}"
             cells.append(cell + f"; on {r['on']:.2f}")
         lines.append("| " + " | ".join([lab, *cells]) + " |")
+    lines += [
+        "",
+        "## The clairvoyant switch, late",
+        "",
+        "Threshold 1000 for 1000 s from the true onset plus the delay (reads the truth: a bound on reacting to the step, not a "
+        "policy). Cells: mean RMSE [deg] (x constant); mean fault-window maximum [deg] (x constant).",
+        "",
+        "| start after the onset [s] | " + " | ".join(f"`{sc}`" for sc in SWITCH_SCENARIOS) + " |",
+        "|" + "---|" * (1 + len(SWITCH_SCENARIOS)),
+    ]
+    lines += [switch_row(by, lab, name) for lab, name in [("constant", "never")] + [(f"switch+{d:g}", f"{d:g}") for d in delays]]
     write_text_atomic(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out} ({el:.0f} s)")
 

@@ -139,11 +139,12 @@ class GammaRule:
 
 
 class OnsetSwitch:
-    """The best constant until each episode's true fault onset, then ``changes`` for ``window_s``.
-    It reads the truth (the onset, drawn from the episode seed exactly as the env draws it), so it
-    is a bound, not a policy. SB3's predict signature, one call per decision for the whole batch."""
+    """The best constant until each episode's true fault onset (plus ``delay_s``), then ``changes``
+    for ``window_s``. It reads the truth (the onset, drawn from the episode seed exactly as the env
+    draws it), so it is a bound, not a policy. SB3's predict signature, one call per decision for
+    the whole batch."""
 
-    def __init__(self, env_cfg, values: dict, changes: dict, window_s: float, seeds: list[int]):
+    def __init__(self, env_cfg, values: dict, changes: dict, window_s: float, seeds: list[int], delay_s: float = 0.0):
         from gymnasium.utils import seeding
 
         from raukf_gym.envs.config import draw_scenario
@@ -153,7 +154,7 @@ class OnsetSwitch:
         self._before = ConstantPolicy(env_cfg=env_cfg, **values)._a
         self._after = ConstantPolicy(env_cfg=env_cfg, **{**values, **changes})._a
         faults = [draw_scenario(env_cfg, seeding.np_random(int(s))[0]).faults for s in seeds]
-        self._onset_s = np.array([min((f.t_start_s for f in fs), default=math.inf) for fs in faults])
+        self._onset_s = np.array([min((f.t_start_s for f in fs), default=math.inf) for fs in faults]) + delay_s
         self._window_s, self._step_s, self._decision = window_s, env_cfg.decision_interval_s, 0
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
