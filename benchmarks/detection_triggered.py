@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import sys
 import time
@@ -33,6 +32,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
 from benchmarks.campaign_args import parse_campaign_args  # noqa: E402
+from benchmarks.suite_headroom import DetectionRule, OnsetSwitch  # noqa: E402
 
 SUITE = os.path.join(REPO, "configs", "scenarios", "validation_dt25.yaml")
 RUNS = os.path.join(REPO, "results", "validation_one_sided_final", "runs.csv")
@@ -51,32 +51,6 @@ SWITCH_DELAYS_S = (0.0, 50.0, 100.0, 200.0, 400.0)
 SWITCH_SCENARIOS = ("gyro_bias_step", "large_gyro_bias_step")
 
 
-class AfterDetection:
-    """The best constant, with ``changes`` while the last process-fault detection is less than
-    ``window_s`` ago (observation entry ``pf_since_detection`` only). SB3's predict signature;
-    counts the decisions on which it was on."""
-
-    def __init__(self, env_cfg, values: dict, changes: dict, window_s: float):
-        from raukf_gym.envs.layout import OBS_INDEX, PF_SINCE_DECADES, PF_SINCE_SCALE_S
-        from raukf_gym.policies import ConstantPolicy
-
-        self.variant = "raukf"
-        self._off = ConstantPolicy(env_cfg=env_cfg, **values)._a
-        self._on = ConstantPolicy(env_cfg=env_cfg, **{**values, **changes})._a
-        self._i_since = OBS_INDEX["pf_since_detection"]
-        self._since_on = math.log10(1.0 + window_s / PF_SINCE_SCALE_S) / PF_SINCE_DECADES  # the entry's scale
-        self.decisions_on = self.decisions = 0
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        obs = np.asarray(observation)
-        batch = obs.reshape(1, -1) if obs.ndim == 1 else obs
-        on = batch[:, self._i_since] < self._since_on
-        self.decisions_on += int(on.sum())
-        self.decisions += on.size
-        a = np.where(on[:, None], self._on[None], self._off[None]).astype(np.float32)
-        return (a[0] if obs.ndim == 1 else a), state
-
-
 def run_rule(label: str, scenario: str, n_seeds: int) -> dict:
     """One rule (or ``constant``) on one scenario's first ``n_seeds`` selection seeds."""
     from raukf_gym.evaluation import load_suite, run_scenario
@@ -93,11 +67,9 @@ def run_rule(label: str, scenario: str, n_seeds: int) -> dict:
         if label == "constant":
             p = ConstantPolicy(env_cfg=env_cfg, **values)
         elif label.startswith("switch+"):
-            from benchmarks.suite_headroom import OnsetSwitch
-
             p = OnsetSwitch(env_cfg, values, *SWITCH, seeds, delay_s=float(label[len("switch+") :]))
         else:
-            p = AfterDetection(env_cfg, values, *RULES[label])
+            p = DetectionRule(env_cfg, values, *RULES[label])
         made.append(p)
         return p
 
@@ -109,7 +81,7 @@ def run_rule(label: str, scenario: str, n_seeds: int) -> dict:
         "seeds": [int(s) for s in seeds],
         "rmse": [float(r["attitude_rmse_deg"]) for r in rows],
         "fw_max": [float(r["fault_window_max_deg"]) for r in rows],
-        "on": p.decisions_on / p.decisions if isinstance(p, AfterDetection) and p.decisions else 0.0,
+        "on": p.decisions_on / p.decisions if isinstance(p, DetectionRule) and p.decisions else 0.0,
     }
 
 

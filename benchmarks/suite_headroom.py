@@ -114,26 +114,30 @@ def ratio_ci(policy: list, reference: list, reps: int = BOOT_REPS, level: float 
     return float(lo), float(hi)
 
 
-class GammaRule:
-    """The best constant, with gamma at ``gamma_on`` while the process-fault evidence is high: the
-    100-s perpendicular statistic above ``z_on``, or a detection less than ``window_s`` ago.
-    Observations only (entries ``pf_z_100`` and ``pf_since_detection``); SB3's predict signature."""
+class DetectionRule:
+    """The best constant, with ``changes`` while the process-fault evidence is high: a detection
+    less than ``window_s`` ago, or the 100-s perpendicular statistic above ``z_on`` (inf: the
+    detection alone). Observations only (entries ``pf_z_100`` and ``pf_since_detection``); SB3's
+    predict signature. Counts the decisions on which it was on (``decisions_on`` of ``decisions``)."""
 
-    def __init__(self, env_cfg, values: dict, gamma_on: float, window_s: float, z_on: float):
+    def __init__(self, env_cfg, values: dict, changes: dict, window_s: float, z_on: float = math.inf):
         from raukf_gym.envs.layout import OBS_INDEX, PF_SINCE_DECADES, PF_SINCE_SCALE_S
         from raukf_gym.policies import ConstantPolicy
 
         self.variant = "raukf"
         self._off = ConstantPolicy(env_cfg=env_cfg, **values)._a
-        self._on = ConstantPolicy(env_cfg=env_cfg, **{**values, "gamma": gamma_on})._a
+        self._on = ConstantPolicy(env_cfg=env_cfg, **{**values, **changes})._a
         self._i_z, self._i_since = OBS_INDEX["pf_z_100"], OBS_INDEX["pf_since_detection"]
         self._z_on = math.log10(1.0 + z_on)  # the entry is log10(1 + z)
         self._since_on = math.log10(1.0 + window_s / PF_SINCE_SCALE_S) / PF_SINCE_DECADES
+        self.decisions_on = self.decisions = 0
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         obs = np.asarray(observation)
         batch = obs.reshape(1, -1) if obs.ndim == 1 else obs
         on = (batch[:, self._i_z] > self._z_on) | (batch[:, self._i_since] < self._since_on)
+        self.decisions_on += int(on.sum())
+        self.decisions += on.size
         a = np.where(on[:, None], self._on[None], self._off[None]).astype(np.float32)
         return (a[0] if obs.ndim == 1 else a), state
 
@@ -212,7 +216,7 @@ def run_case(label: str, scenario: str, seeds: int, dev: bool = False, shared: b
         _, g, w, z = rules[label]
 
         def make(env_cfg):
-            return GammaRule(env_cfg, values, g, w, z)
+            return DetectionRule(env_cfg, values, {"gamma": g}, w, z)
     elif label in lost_rules:
         from lost_rule_gates import GatedRecovery
 
