@@ -51,6 +51,8 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/constant_tails.py": ["--quick"],
         "benchmarks/readiness.py": ["--quick"],
         "benchmarks/detection_triggered.py": ["--quick"],
+        "benchmarks/rise_time.py": ["--quick"],
+        "benchmarks/hindsight_bound.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]
