@@ -3,7 +3,7 @@ with other ``filter.process_fault.min_rise_s`` (and ``suspect_lockout_s``) value
 episodes of ``configs/scenarios/validation_dt25.yaml`` and on development scenarios that probe what
 the rule is for.
 
-    python benchmarks/rise_time.py    # -> results/rise_time.md (about 3 minutes on 2 cores)
+    python benchmarks/rise_time.py    # -> results/rise_time.md (about 11 minutes on 2 cores)
 
 The rule (``raukf_gym/filter/process_fault.py``, *rise time*): a crossing of the detection threshold
 whose statistic rose from ``arm_fraction`` x the threshold to the threshold in under ``min_rise_s``
@@ -20,8 +20,11 @@ RMSE and fault-window maximum, as ratios to the shipped setting's. Table 2 (deve
 + 100 k + i, never in a suite): what the rule guards against, the magnetometer-bias steps too small
 for the magnitude test (300-3000 nT, 1-10 sigma) and perpendicular faults the magnitude cannot see
 at once, and false detections on healthy episodes; plus the process-fault detection delay on fixed
-20, 60 and 120 deg/h steps. The shipped setting's validation RMSE equals ``evaluate``'s in
-``results/validation_one_sided_final/runs.csv`` to 1e-6 (checked).
+20, 60 and 120 deg/h steps. The script applies the twelfth pass's rule (``choice_line``) and names
+the setting it picks. Table 3 (validation, the chosen filter): suite_headroom.py's constants and
+its clairvoyant switch at the true onset, and per scenario the best of them in hindsight; one line
+gives the same hindsight in the shipped filter. The shipped setting's validation RMSE equals
+``evaluate``'s in ``results/validation_one_sided_final/runs.csv`` to 1e-6 (checked).
 """
 
 from __future__ import annotations

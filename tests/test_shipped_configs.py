@@ -30,7 +30,7 @@ def test_shipped_config_validates(rel):
         env_config_from(resolve_input(suite.env_config))
     elif rel.startswith("scenarios/"):  # an EnvConfig (training env)
         env_config_from(path)
-    elif rel == "agents/tune.yaml":
+    elif rel.startswith("agents/tune"):  # tune.yaml and its variants (raukf-gym tune)
         from raukf_gym.agents.tune import Args
 
         args = Args(**data)

@@ -162,3 +162,38 @@ def test_statistics_are_chi_square_on_healthy_data():
     z = rec[:, :, K.REC_PF_Z : K.REC_PF_Z + 3]
     m = np.nanmean(z[rec[:, :, K.REC_PF_LOCKED] < 0.5], axis=0)
     assert np.all((m > 1.0) & (m < 3.5)), m  # chi-square 2-3 dof; the filter's feedback makes it a bit smaller
+
+
+def test_a_fast_gyro_step_under_strong_r_scaling_waits_out_the_suspect_lockout():
+    """The rise-time rule and the large gyro-bias steps (results/rise_time.md). With the best
+    constant's settings (chi-square threshold 1.97: R scaled up on most samples of a fault), a
+    120 deg/h step drives the 100-s statistic from the arming level to the threshold faster than
+    ``min_rise_s`` = 20 s allows a gyro fault to: the detector takes it for a measurement fault and
+    locks itself out for ``suspect_lockout_s`` (1000 s: no answer in the 1500 s after the step).
+    A 500-s lockout answers it when the lockout ends; with the rule off it is answered at once.
+    (On other seeds a magnitude indication during the lockout renews it, and 500 s does not help:
+    rise_time.md's development table, 0.72 x on 120 deg/h steps against 0.53 x with the rule off.)"""
+    settings = {"gamma": 0.0427, "chi2_threshold": 1.97, "q_max_ratio": 7.34, "pf_on": True, "pf_threshold": 26.6, "pf_cap_deg_h": 65.5, "pf_refractory_s": 474.0}
+    onset_s = 2500.0
+    sc = short_scenario(onset_s + 1500.0, [_gyro_step(onset_s, 120.0)])
+    traj = generate_batch(sc, [21])
+
+    def run(**pf_changes):
+        """(first detection, start of the first lockout), in s after the onset (inf: none)."""
+        cfg = FilterConfig(process_fault=ProcessFaultConfig(start_s=1000.0, **pf_changes))
+        bf = BatchFilter(1, cfg, sc.dt_s)
+        bf.reset([0], traj.q_BI_est0, "raukf_pf")
+        bf.set_params(**settings)
+        rec = bf.run(traj, sc.n_steps, record=True).rec[0]
+        after_s = (np.arange(sc.n_steps) + 1) * sc.dt_s - onset_s
+        fired_s = after_s[rec[:, K.REC_PF_FIRED] > 0.5]
+        locked_s = after_s[(rec[:, K.REC_PF_LOCKED] > 0.5) & (after_s > 0.0)]
+        assert not np.any(fired_s <= 0.0)  # no detection before the step
+        return (fired_s[0] if fired_s.size else np.inf), (locked_s[0] if locked_s.size else np.inf)
+
+    first_shipped, lock_shipped = run()
+    assert lock_shipped < 100.0 and first_shipped == np.inf
+    first_500, lock_500 = run(suspect_lockout_s=500.0)
+    assert lock_500 == lock_shipped and lock_500 + 490.0 <= first_500 <= lock_500 + 510.0
+    first_off, lock_off = run(min_rise_s=0.0)
+    assert first_off < 100.0 and first_off < lock_off
