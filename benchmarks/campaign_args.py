@@ -1,23 +1,60 @@
-"""The command line of the scripts that re-run some episodes of a campaign (``readiness.py``,
-``detection_triggered.py``): workers, seeds per scenario (at most the campaign's), the output
-file and a smoke mode for the tests."""
+"""What the scripts that re-run some episodes of a campaign share (``readiness.py``,
+``detection_triggered.py``, ``rise_time.py``, ``hindsight_bound.py``): the command line (workers,
+seeds per scenario at most the campaign's, the output file, a smoke mode for the tests), one
+scenario's episodes, the best constant's values, and the check that those episodes are the
+campaign's own."""
 
 from __future__ import annotations
 
 import argparse
+import csv
+import json
 import os
+from collections.abc import Callable, Iterable
 
 
-def parse_campaign_args(description: str, default_out: str, quick_help: str, max_seeds: int = 20) -> argparse.Namespace:
-    """Parse ``--workers --seeds --out --quick``; ``--seeds`` outside 1..max_seeds exits 2 with one line.
-    Sets ``RAUKF_GYM_THREADS=1`` (one process per core) unless it is set."""
+def parse_campaign_args(
+    description: str, default_out: str, quick_help: str, max_seeds: int = 20, add_arguments: Callable[[argparse.ArgumentParser], None] | None = None
+) -> argparse.Namespace:
+    """Parse ``--workers --seeds --out --quick`` (and what ``add_arguments`` adds); ``--seeds``
+    outside 1..max_seeds exits 2 with one line. Sets ``RAUKF_GYM_THREADS=1`` (one process per core)
+    unless it is set."""
     ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seeds", type=int, default=max_seeds, help=f"seeds per scenario (the campaign's {max_seeds})")
     ap.add_argument("--out", default=default_out)
     ap.add_argument("--quick", action="store_true", help=quick_help)
+    if add_arguments is not None:
+        add_arguments(ap)
     args = ap.parse_args()
     if not 1 <= args.seeds <= max_seeds:
         ap.exit(2, f"error: --seeds {args.seeds}: 1 to {max_seeds} (the campaign it is checked against has {max_seeds} per scenario)\n")
     os.environ.setdefault("RAUKF_GYM_THREADS", "1")
     return args
+
+
+def scenario_episodes(suite_path: str, scenario: str, n_seeds: int):
+    """The suite, its scenario named ``scenario`` and that scenario's first ``n_seeds`` seeds."""
+    from raukf_gym.evaluation import load_suite
+
+    suite = load_suite(suite_path)
+    return suite, next(s for s in suite.scenarios if s.name == scenario), suite.scenario_seeds(scenario, n_seeds)
+
+
+def constant_values(path: str) -> dict[str, float]:
+    """The best constant's values in a ``raukf-gym tune`` result (``best_constant.json``)."""
+    with open(path) as fh:
+        return json.load(fh)["values"]
+
+
+def check_campaign_episodes(runs_csv: str, policy: str, results: Iterable[tuple[str, list[int], list[float]]], what: str) -> None:
+    """Exit with one line, before anything is written, unless every (scenario, seeds, RMSEs) of
+    ``results`` equals ``policy``'s attitude RMSE in the campaign's ``runs_csv`` to 1e-6: the
+    control that these are the campaign's episodes. ``what`` names the runs in the message."""
+    with open(runs_csv) as fh:
+        ref = {(r["scenario"], int(r["seed"])): float(r["attitude_rmse_deg"]) for r in csv.DictReader(fh) if r["policy"] == policy}
+    for scenario, seeds, rmse in results:
+        for s, v in zip(seeds, rmse):
+            want = ref[(scenario, s)]
+            if abs(v - want) > 1e-6 * max(1.0, want):
+                raise SystemExit(f"error: {what} on {scenario} seed {s} gives {v!r} deg, evaluate's runs.csv {want!r}; nothing written")

@@ -19,8 +19,6 @@ switch itself (threshold 1000 for 1000 s, reading the true onset: a bound, not a
 
 from __future__ import annotations
 
-import csv
-import json
 import os
 import sys
 import time
@@ -31,7 +29,7 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from benchmarks.campaign_args import parse_campaign_args  # noqa: E402
+from benchmarks.campaign_args import check_campaign_episodes, constant_values, parse_campaign_args, scenario_episodes  # noqa: E402
 from benchmarks.suite_headroom import DetectionRule, OnsetSwitch  # noqa: E402
 
 SUITE = os.path.join(REPO, "configs", "scenarios", "validation_dt25.yaml")
@@ -53,14 +51,11 @@ SWITCH_SCENARIOS = ("gyro_bias_step", "large_gyro_bias_step")
 
 def run_rule(label: str, scenario: str, n_seeds: int) -> dict:
     """One rule (or ``constant``) on one scenario's first ``n_seeds`` selection seeds."""
-    from raukf_gym.evaluation import load_suite, run_scenario
+    from raukf_gym.evaluation import run_scenario
     from raukf_gym.policies import ConstantPolicy
 
-    suite = load_suite(SUITE)
-    sc = next(s for s in suite.scenarios if s.name == scenario)
-    seeds = suite.scenario_seeds(scenario, n_seeds)
-    with open(CONSTANT) as fh:
-        values = json.load(fh)["values"]
+    suite, sc, seeds = scenario_episodes(SUITE, scenario, n_seeds)
+    values = constant_values(CONSTANT)
     made = []
 
     def make(env_cfg):
@@ -83,12 +78,6 @@ def run_rule(label: str, scenario: str, n_seeds: int) -> dict:
         "fw_max": [float(r["fault_window_max_deg"]) for r in rows],
         "on": p.decisions_on / p.decisions if isinstance(p, DetectionRule) and p.decisions else 0.0,
     }
-
-
-def evaluate_rmse() -> dict[tuple[str, int], float]:
-    """(scenario, seed) -> the best constant's RMSE in validation_one_sided_final's runs.csv."""
-    with open(RUNS) as fh:
-        return {(r["scenario"], int(r["seed"])): float(r["attitude_rmse_deg"]) for r in csv.DictReader(fh) if r["policy"] == "best_constant"}
 
 
 def switch_row(by: dict, label: str, name: str) -> str:
@@ -117,14 +106,7 @@ def main() -> None:
         jobs = [(lab, sc) for lab in labels for sc in scenarios] + [(f"switch+{d:g}", sc) for d in delays for sc in SWITCH_SCENARIOS]
         res = [f.result() for f in [pool.submit(run_rule, lab, sc, args.seeds) for lab, sc in jobs]]
     el = time.perf_counter() - t0
-    ref = evaluate_rmse()
-    for r in res:
-        if r["label"] != "constant":
-            continue
-        for s, v in zip(r["seeds"], r["rmse"]):  # the control: these are evaluate's episodes
-            want = ref[(r["scenario"], s)]
-            if abs(v - want) > 1e-6 * max(1.0, want):
-                raise SystemExit(f"error: the constant on {r['scenario']} seed {s} gives {v!r} deg, evaluate's runs.csv {want!r}; nothing written")
+    check_campaign_episodes(RUNS, "best_constant", [(r["scenario"], r["seeds"], r["rmse"]) for r in res if r["label"] == "constant"], "the constant")
     by = {(r["label"], r["scenario"]): r for r in res}
     const_sum = sum(np.mean(by[("constant", sc)]["rmse"]) for sc in scenarios)
     lines = [

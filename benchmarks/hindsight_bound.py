@@ -20,8 +20,6 @@ policy. The best constant's RMSE must equal ``results/validation_suspect_500/run
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import os
 import sys
 import time
@@ -32,6 +30,7 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
+from benchmarks.campaign_args import check_campaign_episodes, constant_values, parse_campaign_args, scenario_episodes  # noqa: E402
 from benchmarks.suite_headroom import CONSTANTS  # noqa: E402
 
 SUITE = os.path.join(REPO, "configs", "scenarios", "validation_dt25_suspect_500.yaml")
@@ -45,14 +44,11 @@ def tune_scenario(scenario: str, n_seeds: int, n_trials: int) -> dict:
     """One scenario's study: the best constant's mean RMSE, the best trial's, its values and which trial found it."""
     import optuna
 
-    from raukf_gym.evaluation import load_suite, run_scenario
+    from raukf_gym.evaluation import run_scenario
     from raukf_gym.policies import ConstantPolicy
 
-    suite = load_suite(SUITE)
-    sc = next(s for s in suite.scenarios if s.name == scenario)
-    seeds = suite.scenario_seeds(scenario, n_seeds)
-    with open(CONSTANT) as fh:
-        values0 = json.load(fh)["values"]
+    suite, sc, seeds = scenario_episodes(SUITE, scenario, n_seeds)
+    values0 = constant_values(CONSTANT)
     holder: dict = {}
 
     def score(values: dict) -> tuple[float, list[float]]:
@@ -97,18 +93,15 @@ def tune_scenario(scenario: str, n_seeds: int, n_trials: int) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--seeds", type=int, default=20, help="seeds per scenario (validation_suspect_500's 20)")
-    ap.add_argument("--trials", type=int, default=50, help=f"trials per scenario (the first {len(START)} are the start constants)")
-    ap.add_argument("--out", default=os.path.join(REPO, "results", "hindsight_bound.md"))
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 1 seed, one scenario, the start trials and one more; not the benchmark")
-    args = ap.parse_args()
-    if not 1 <= args.seeds <= 20:
-        ap.exit(2, f"error: --seeds {args.seeds}: 1 to 20 (validation_suspect_500 has 20 per scenario)\n")
+    quick = "a smoke run (tests): 1 seed, one scenario, the start trials and one more; not the benchmark"
+
+    def add_trials(ap: argparse.ArgumentParser) -> None:
+        ap.add_argument("--trials", type=int, default=50, help=f"trials per scenario (the first {len(START)} are the start constants)")
+
+    args = parse_campaign_args(__doc__.split("\n\n")[0], os.path.join(REPO, "results", "hindsight_bound.md"), quick, add_arguments=add_trials)
     if args.trials < len(START):
-        ap.exit(2, f"error: --trials {args.trials}: at least {len(START)} (the start constants)\n")
-    os.environ.setdefault("RAUKF_GYM_THREADS", "1")
+        print(f"error: --trials {args.trials}: at least {len(START)} (the start constants)", file=sys.stderr)
+        raise SystemExit(2)
     from raukf_gym.atomic import write_text_atomic
     from raukf_gym.evaluation import load_suite
 
@@ -119,12 +112,7 @@ def main() -> None:
     with ProcessPoolExecutor(args.workers) as pool:
         res = {r["scenario"]: r for r in pool.map(tune_scenario, scenarios, [args.seeds] * len(scenarios), [args.trials] * len(scenarios))}
     el = time.perf_counter() - t0
-    with open(RUNS) as fh:
-        ref = {(r["scenario"], int(r["seed"])): float(r["attitude_rmse_deg"]) for r in csv.DictReader(fh) if r["policy"].startswith("best_constant")}
-    for sc, r in res.items():  # the control: these are evaluate's episodes
-        for s, v in zip(r["seeds"], r["constant_rmse"]):
-            if abs(v - ref[(sc, s)]) > 1e-6 * max(1.0, ref[(sc, s)]):
-                raise SystemExit(f"error: the best constant on {sc} seed {s} gives {v!r} deg, evaluate's runs.csv {ref[(sc, s)]!r}; nothing written")
+    check_campaign_episodes(RUNS, "best_constant", [(sc, r["seeds"], r["constant_rmse"]) for sc, r in res.items()], "the best constant")
     const_sum = sum(r["constant"] for r in res.values())
     lines = [
         "# A constant tuned per scenario in hindsight, in the filter whose suspect lockout is 500 s",

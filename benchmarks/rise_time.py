@@ -29,9 +29,7 @@ gives the same hindsight in the shipped filter. The shipped setting's validation
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import json
 import math
 import os
 import sys
@@ -43,7 +41,7 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from benchmarks.campaign_args import parse_campaign_args  # noqa: E402
+from benchmarks.campaign_args import check_campaign_episodes, constant_values, parse_campaign_args, scenario_episodes  # noqa: E402
 from benchmarks.suite_headroom import CONSTANTS, OnsetSwitch  # noqa: E402
 
 SUITE = os.path.join(REPO, "configs", "scenarios", "validation_dt25.yaml")
@@ -92,19 +90,17 @@ def run_case(setting: str, scenario: str, n_seeds: int, dev: bool, policy: str =
     from raukf_gym.policies import ConstantPolicy
     from raukf_gym.validation import from_mapping
 
-    suite = load_suite(SUITE)
     if dev:
+        suite = load_suite(SUITE)
         sc = from_mapping(SuiteScenario, {"name": scenario, "duration_s": DEV_DURATION_S, **DEV_SCENARIOS[scenario]}, scenario)
         k = list(DEV_SCENARIOS).index(scenario)
         seeds = [DEV_BASE_SEED + k * DEV_STRIDE + i for i in range(n_seeds)]
     else:
-        sc = next(s for s in suite.scenarios if s.name == scenario)
-        seeds = suite.scenario_seeds(scenario, n_seeds)
+        suite, sc, seeds = scenario_episodes(SUITE, scenario, n_seeds)
     base = env_config_from(resolve_input(suite.env_config))
     pf = dataclasses.replace(base.filter.process_fault, **SETTINGS[setting])
     env_cfg = scenario_env_config(suite, sc, dataclasses.replace(base, filter=dataclasses.replace(base.filter, process_fault=pf)))
-    with open(CONSTANT) as fh:
-        values = json.load(fh)["values"]
+    values = constant_values(CONSTANT)
     if policy == SWITCH_LABEL:
         pol = OnsetSwitch(env_cfg, values, {"chi2_threshold": 1000.0}, 1000.0, seeds)
     else:
@@ -134,12 +130,6 @@ def run_case(setting: str, scenario: str, n_seeds: int, dev: bool, policy: str =
         "healthy_s": healthy_s,
         "lost": sum(bool(r["lost"]) for r in rows),
     }
-
-
-def evaluate_rmse() -> dict[tuple[str, int], float]:
-    """(scenario, seed) -> the best constant's RMSE in validation_one_sided_final's runs.csv."""
-    with open(RUNS) as fh:
-        return {(r["scenario"], int(r["seed"])): float(r["attitude_rmse_deg"]) for r in csv.DictReader(fh) if r["policy"] == "best_constant"}
 
 
 def ratio_cell(r: dict, c: dict) -> str:
@@ -242,15 +232,10 @@ def main() -> None:
             jobs += [(st, sc, args.seeds, False, h) for h in headroom for sc in scenarios] + [(st, sc, args.seeds, False, SWITCH_LABEL) for sc in switch_scenarios]
         res = [f.result() for f in [pool.submit(run_case, *j) for j in jobs]]
     el = time.perf_counter() - t0
-    ref = evaluate_rmse()
     by = {(r["setting"], r["scenario"], r["dev"]): r for r in res if r["policy"] == "best constant"}
     left = {st: {(r["policy"], r["scenario"]): np.mean(r["rmse"]) for r in res if r["setting"] == st and not r["dev"]} for st in (settings[0], CHOSEN)}
-    for sc in scenarios:  # the control: the shipped setting runs evaluate's episodes
-        r = by[(settings[0], sc, False)]
-        for s, v in zip(r["seeds"], r["rmse"]):
-            want = ref[(sc, s)]
-            if abs(v - want) > 1e-6 * max(1.0, want):
-                raise SystemExit(f"error: the shipped setting on {sc} seed {s} gives {v!r} deg, evaluate's runs.csv {want!r}; nothing written")
+    shipped = [by[(settings[0], sc, False)] for sc in scenarios]
+    check_campaign_episodes(RUNS, "best_constant", [(r["scenario"], r["seeds"], r["rmse"]) for r in shipped], "the shipped setting")
     shipped_sum = sum(np.mean(by[(settings[0], sc, False)]["rmse"]) for sc in scenarios)
     lines = [
         "# The process-fault detector's rise-time rule and the large gyro-bias steps",
