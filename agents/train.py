@@ -50,7 +50,11 @@ WARM_STARTS = ("zero_action", "none")
 @dataclass
 class Args:
     name: str = arg("ppo_main", "run name: the default run directory is runs/<name>__<seed>__<time>")
-    algo: str = arg("ppo", "ppo, sac, or recurrent_ppo (sb3-contrib's RecurrentPPO: an LSTM before the actor's MLP, its size in policy_kwargs.lstm_hidden_size)")
+    algo: str = arg(
+        "ppo",
+        "ppo, sac, recurrent_ppo (sb3-contrib's RecurrentPPO: an LSTM before the actor's MLP, its size in policy_kwargs.lstm_hidden_size), "
+        "or ars (random search over a linear policy, every candidate on the same episodes: agents/ars.py)",
+    )
     env_config: str = arg("configs/scenarios/train.yaml", "EnvConfig YAML of the training env (raukf_gym/RAUKF-v2 defaults)")
     obs_stack: int = arg(0, "frame stacking (EnvConfig.obs_stack): 0 keeps env_config's (1 by default); S >= 1: the observation is the last S observations")
     n_envs: int = arg(64, "sub-envs of the natively batched vector env")
@@ -88,6 +92,13 @@ class Args:
             raise ConfigError(f"name = {self.name!r} must be a plain directory name (no '{os.sep}')")
         check_ranges(self, {k: 1 for k in ("n_envs", "total_timesteps", "eval_every_steps", "eval_seeds", "checkpoint_every_steps", "torch_threads")})
         check_ranges(self, {"seed": 0, "max_minutes": 1e-6, "clip_obs": 1e-6, "obs_stack": 0})
+        if self.algo == "ars":
+            n_delta = self.algo_kwargs.get("n_delta", 8)
+            if not isinstance(n_delta, int) or n_delta < 1 or self.n_envs % (2 * n_delta):
+                raise ConfigError(
+                    f"n_envs = {self.n_envs} with algo_kwargs.n_delta = {n_delta!r}: allowed n_envs a multiple of 2 n_delta "
+                    "(n_delta an int >= 1; each candidate runs n_envs / (2 n_delta) episodes)"
+                )
         from raukf_gym.envs.config import EnvConfig
 
         stack_hi = next(f for f in dataclasses.fields(EnvConfig) if f.name == "obs_stack").metadata["hi"]  # EnvConfig's bound, checked before any file is written
@@ -275,6 +286,10 @@ def zero_mean_action(model) -> None:
     activations), so learning starts from there."""
     import torch
 
+    if hasattr(model, "weights") and hasattr(model.policy, "load_from_vector"):  # ARS: the searched weights are the whole policy
+        model.weights = torch.zeros_like(model.weights)
+        model.policy.load_from_vector(model.weights.cpu())
+        return
     layer = model.policy.action_net if hasattr(model.policy, "action_net") else model.actor.mu
     with torch.no_grad():
         layer.weight.zero_()

@@ -50,6 +50,7 @@ ALGOS = {
     "ppo": Algo("stable_baselines3", "PPO", "MlpPolicy"),
     "sac": Algo("stable_baselines3", "SAC", "MlpPolicy"),
     "recurrent_ppo": Algo("sb3_contrib", "RecurrentPPO", "MlpLstmPolicy"),  # an LSTM before the MLP of the actor (item 5's memory)
+    "ars": Algo("raukf_gym.agents.ars", "PairedARS", "LinearPolicy"),  # random search over a linear policy, candidates on common episodes
 }
 
 

@@ -24,9 +24,9 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
     if cmd == "train":
         if "--resume" in words:
             return ["--set", "total_timesteps=384"]
+        algo_kwargs = "{n_delta: 2}" if _config_algo(words) == "ars" else "{n_steps: 32, batch_size: 64, n_epochs: 2}"  # ars: 4 candidates, 1 episode each
         tiny = [f"env_config={env_cfg}", f"eval_suite={tiny_suite_file(env_cfg)}", "n_envs=4", "total_timesteps=256",
-                "eval_every_steps=128", "eval_seeds=2", "checkpoint_every_steps=128",
-                "algo_kwargs={n_steps: 32, batch_size: 64, n_epochs: 2}"]  # fmt: skip
+                "eval_every_steps=128", "eval_seeds=2", "checkpoint_every_steps=128", f"algo_kwargs={algo_kwargs}"]  # fmt: skip
         return [a for t in tiny for a in ("--set", t)]
     if cmd == "tune":
         return [] if "--resume" in words else ["--set", f"env_config={env_cfg}", "--set", "n_trials=4", "--set", "episodes=2"]
@@ -57,6 +57,16 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
     if cmd in scripts:
         return scripts[cmd]
     raise AssertionError(f"README command {' '.join(words)!r} has no tiny budget in tests/readme_commands.py")
+
+
+def _config_algo(words: list[str]) -> str:
+    """The ``algo`` of the training config a README command names (``--config``), else train's default."""
+    import yaml
+
+    if "--config" not in words:
+        return "ppo"
+    with open(os.path.join(REPO, words[words.index("--config") + 1])) as fh:
+        return (yaml.safe_load(fh) or {}).get("algo", "ppo")
 
 
 def readme_blocks(lang: str) -> list[str]:

@@ -1,0 +1,125 @@
+"""PairedARS (agents/ars.py): candidates on common episodes, the zero start, resume, the time budget."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+
+import numpy as np
+import pytest
+import torch as th
+from tiny import N_ACT, N_OBS, as_set, train_args
+
+from raukf_gym.cli import main as cli_main
+
+
+def _ars(env_cfg: str, n_envs: int = 8, n_delta: int = 2, seed: int = 0, **kwargs):
+    from raukf_gym.agents.ars import PairedARS
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from raukf_gym.envs.config import env_config_from
+    from raukf_gym.envs.sb3 import SB3VecEnvAdapter
+    from raukf_gym.envs.vector_env import RAUKFVectorEnv
+
+    venv = VecNormalize(VecMonitor(SB3VecEnvAdapter(RAUKFVectorEnv(num_envs=n_envs, config=env_config_from(env_cfg)))), norm_reward=False)
+    return PairedARS("LinearPolicy", venv, n_delta=n_delta, seed=seed, policy_kwargs={"with_bias": True}, device="cpu", **kwargs)
+
+
+class _Steps:
+    """A stand-in for SB3's callback list: counts steps, returns ``keep_going``."""
+
+    def __init__(self, keep_going: bool = True):
+        self.steps, self.keep_going = 0, keep_going
+
+    def on_rollout_start(self):
+        pass
+
+    def on_rollout_end(self):
+        pass
+
+    def on_step(self) -> bool:
+        self.steps += 1
+        return self.keep_going
+
+
+def test_every_candidate_of_an_update_runs_the_same_episodes(tiny_env_config):
+    model = _ars(tiny_env_config)  # 4 candidates x 2 episodes
+    w = th.as_tensor(np.random.default_rng(1).normal(scale=0.3, size=model.n_params), dtype=th.float32)
+    same = model.evaluate_candidates(th.stack([w] * 4), _Steps())
+    # one policy on the same episodes: the same return, exactly; not action 0's (0 by episode_gain)
+    assert len(set(same.tolist())) == 1 and same[0].item() != 0.0
+    assert model.num_timesteps == 8 * 10  # every slot's 10-step episode counted
+    zero = model.evaluate_candidates(th.zeros(4, model.n_params), _Steps())
+    np.testing.assert_array_equal(zero.numpy(), np.zeros(4))  # action 0 is the reward's reference
+    mixed = model.evaluate_candidates(th.stack([w, -w, w, -w]), _Steps())
+    assert mixed[0] == mixed[2] and mixed[1] == mixed[3] and mixed[0] != mixed[1]
+    assert model.episode_seeds(0) == [1_000_000_000, 1_000_000_001] and model.episode_seeds(1)[0] == 1_000_000_002  # fresh episodes per update
+    assert _ars(tiny_env_config, seed=3).episode_seeds(0)[0] == 1_030_000_000  # above every suite's seeds, per training seed
+
+
+def test_the_search_starts_at_action_zero_and_a_loaded_model_continues_from_its_weights(tiny_env_config):
+    from raukf_gym.agents.ars import PairedARS
+    from raukf_gym.agents.train import zero_mean_action
+
+    model = _ars(tiny_env_config)
+    obs = np.random.default_rng(0).normal(size=(5, N_OBS)).astype(np.float32)
+    a, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a, np.zeros((5, N_ACT)))
+    w = th.as_tensor(np.random.default_rng(2).normal(size=model.n_params), dtype=th.float32)
+    model.weights = w.clone()
+    model.policy.load_from_vector(w)
+    buf = io.BytesIO()
+    model.save(buf)
+    loaded = PairedARS.load(io.BytesIO(buf.getvalue()), device="cpu")
+    np.testing.assert_array_equal(loaded.weights.numpy(), w.numpy())  # the search goes on from here, not from zero
+    assert np.all(np.abs(loaded.predict(obs, deterministic=True)[0]) <= 1.0)  # clipped to the action box
+    zero_mean_action(loaded)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], np.zeros((5, N_ACT)))
+    assert not loaded.weights.any()
+
+
+def test_a_false_from_the_callback_ends_training_after_the_update(tiny_env_config):
+    model = _ars(tiny_env_config)
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Stop(BaseCallback):
+        def _on_step(self) -> bool:
+            return False
+
+    model.learn(total_timesteps=10_000, callback=Stop())
+    assert model._n_updates == 1 and model.num_timesteps == 80
+    warmed = _ars(tiny_env_config, obs_warmup=True)
+    warmed.learn(total_timesteps=10_000, callback=Stop())
+    # one rollout of action 0 first (its steps counted), then the update's: VecNormalize saw both
+    assert warmed._n_updates == 1 and warmed.num_timesteps == 160 and warmed.env.obs_rms.count > 160
+    assert model.env.obs_rms.count < warmed.env.obs_rms.count
+
+
+def test_ars_trains_selects_and_evaluates_through_the_cli(tmp_path, tiny_env_config):
+    from raukf_gym.evaluation import LearnedPolicy
+
+    ars = ["algo=ars", "name=tiny_ars", "normalize_reward=false", "algo_kwargs={n_delta: 1, policy_kwargs: {with_bias: true}}"]
+    run = os.path.join(tmp_path, "tiny_ars")
+    args = [a for a in train_args(tiny_env_config) if not a.startswith(("algo_kwargs", "name"))] + ars
+    assert cli_main(["train", *as_set(args), "--out", run, "--quiet"]) == 0
+    assert json.load(open(os.path.join(run, "manifest.json")))["policies"]["final"]["algo"] == "ars"
+    rows = list(csv.DictReader(open(os.path.join(run, "metrics.csv"))))
+    assert float(rows[0]["ratio_to_reference"]) == 1.0 and int(rows[-1]["timesteps"]) >= 256  # the zero start is action 0
+    pol = LearnedPolicy(run)
+    assert type(pol.model).__name__ == "PairedARS" and pol.model.policy.action_net[0].bias is not None
+    assert cli_main(["select", run, "--seeds", "2", "--quiet"]) == 0
+    assert [r["candidate"] for r in csv.DictReader(open(os.path.join(run, "selection.csv")))][0] == "untrained"
+    assert cli_main(["train", "--resume", run, "--set", "total_timesteps=384", "--quiet"]) == 0
+    assert json.load(open(os.path.join(run, "run.json")))["timesteps"] >= 384
+
+
+@pytest.mark.parametrize("n_envs, n_delta", [(6, 2), (4, 0), (4, "two")])
+def test_ars_needs_n_envs_a_multiple_of_its_candidates(tmp_path, capsys, tiny_env_config, n_envs, n_delta):
+    out = tmp_path / "run"
+    argv = ["algo=ars", f"n_envs={n_envs}", f"algo_kwargs={{n_delta: {n_delta}}}", f"env_config={tiny_env_config}"]
+    assert cli_main(["train", *as_set(argv), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: n_envs = ") and err.count("\n") == 1 and "multiple of 2 n_delta" in err, err
+    assert not out.exists()
