@@ -12,12 +12,13 @@ few percent while RMSE varies by orders of magnitude between episodes.
 :class:`PairedARS` runs all ``2 n_delta`` candidates of an update at once, on common random
 numbers: the vector env's ``n_envs`` slots are ``2 n_delta`` groups of ``E = n_envs / (2 n_delta)``
 slots, slot ``j`` of every group reset with the update's episode seed ``j``, and a candidate's
-return is its group's mean episode return. The env's reward (``episode_gain`` against action 0)
-is already paired with the reference filter on the same episode; pairing the candidates as well
+return is its group's mean episode return. The env's reward (``episode_gain`` or ``rmse_gain``
+against action 0) is already paired with the reference filter on the same episode; pairing the candidates as well
 leaves only the directions' effects in the differences. Episode seeds are
 ``1e9 + 1e7 * seed + E * update + j``: above every suite's seeds, distinct per training seed.
 
-One update costs ``n_envs`` episodes; ``num_timesteps`` counts env steps (decisions) of all slots.
+One update costs ``n_envs`` episodes (the first twice with ``obs_warmup``); ``num_timesteps``
+counts env steps (decisions) of all slots.
 The callback runs every env step (checkpoints, validation, the time budget: a ``False`` from it
 ends training after the update in progress). Observation normalisation (``VecNormalize``) keeps
 updating during the rollouts, as in ARS V2.
