@@ -24,7 +24,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
     if cmd == "train":
         if "--resume" in words:
             return ["--set", "total_timesteps=384"]
-        algo_kwargs = "{n_delta: 2}" if _config_algo(words) == "ars" else "{n_steps: 32, batch_size: 64, n_epochs: 2}"  # ars: 4 candidates, 1 episode each
+        algo_kwargs = _tiny_algo_kwargs(words)
         tiny = [f"env_config={env_cfg}", f"eval_suite={tiny_suite_file(env_cfg)}", "n_envs=4", "total_timesteps=256",
                 "eval_every_steps=128", "eval_seeds=2", "checkpoint_every_steps=128", f"algo_kwargs={algo_kwargs}"]  # fmt: skip
         return [a for t in tiny for a in ("--set", t)]
@@ -59,14 +59,20 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
     raise AssertionError(f"README command {' '.join(words)!r} has no tiny budget in tests/readme_commands.py")
 
 
-def _config_algo(words: list[str]) -> str:
-    """The ``algo`` of the training config a README command names (``--config``), else train's default."""
+def _tiny_algo_kwargs(words: list[str]) -> str:
+    """``algo_kwargs`` for a README train command on 4 envs: PPO's rollout shortened; for ARS the
+    config's own settings (obs_warmup, step sizes, policy) with 2 directions, so 4 candidates of 1 episode."""
     import yaml
 
-    if "--config" not in words:
-        return "ppo"
-    with open(os.path.join(REPO, words[words.index("--config") + 1])) as fh:
-        return (yaml.safe_load(fh) or {}).get("algo", "ppo")
+    cfg = {}
+    if "--config" in words:
+        with open(os.path.join(REPO, words[words.index("--config") + 1])) as fh:
+            cfg = yaml.safe_load(fh) or {}
+    if cfg.get("algo") != "ars":
+        return "{n_steps: 32, batch_size: 64, n_epochs: 2}"
+    kw = dict(cfg.get("algo_kwargs") or {})
+    kw.update(n_delta=2, n_top=min(int(kw.get("n_top", 2)), 2))
+    return yaml.safe_dump(kw, default_flow_style=True, width=1000).strip()
 
 
 def readme_blocks(lang: str) -> list[str]:
