@@ -28,10 +28,7 @@ def _ars(env_cfg: str, n_envs: int = 8, n_delta: int = 2, seed: int = 0, **kwarg
 
 
 class _Steps:
-    """A stand-in for SB3's callback list: counts steps, returns ``keep_going``."""
-
-    def __init__(self, keep_going: bool = True):
-        self.steps, self.keep_going = 0, keep_going
+    """A stand-in for SB3's callback list that never stops training."""
 
     def on_rollout_start(self):
         pass
@@ -40,8 +37,7 @@ class _Steps:
         pass
 
     def on_step(self) -> bool:
-        self.steps += 1
-        return self.keep_going
+        return True
 
 
 def test_every_candidate_of_an_update_runs_the_same_episodes(tiny_env_config):
