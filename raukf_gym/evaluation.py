@@ -27,7 +27,7 @@ import numpy as np
 
 from raukf_gym.atomic import write_csv_atomic, write_json_atomic, write_text_atomic
 from raukf_gym.envs.config import ACTION_NAMES, OFF_AT_ZERO_NAMES, EnvConfig, ScenarioDistribution, draw_scenario, env_config_from
-from raukf_gym.envs.layout import O_NIS_SLOW, O_R_MEAN, O_R_RMS
+from raukf_gym.envs.layout import ELAPSED_CAP_S, ELAPSED_SCALE_S, O_ELAPSED, O_NIS_MEAN, O_NIS_SLOW, O_R_MEAN, O_R_RMS
 from raukf_gym.envs.lost_reset import latch_faulty
 from raukf_gym.metrics import LOST_BOUND_DEG, LOST_ERROR_DEG
 from raukf_gym.paths import resolve_input
@@ -308,10 +308,80 @@ class RecoverPolicy(_GuardedPolicy):
         return lost & ~faulty
 
 
+class JumpGuardPolicy(_GuardedPolicy):
+    """A policy whose chi2_threshold goes to the top of its action range (+1: 1000 in the shipped
+    range, no R scaling) for ``WINDOW_S`` after the filter's interval mean NIS has jumped to at
+    least ``nis_ratio`` times its own slow mean (entries ``nis_mean`` - ``nis_mean_slow`` >=
+    log10(nis_ratio)) on ``CONFIRM`` consecutive intervals with the field magnitude healthy
+    (``|mag_residual_mean|`` < ``MEAN_GATE``, ``mag_residual_rms`` < ``RMS_GATE``) on each, and
+    only from the end of the start-up hold. It drops at once on an interval whose field magnitude
+    is not healthy. Observation only, never truth.
+
+    Why: a large gyro-bias step turns the attitude away from the one the magnetometer sees, the
+    NIS rises over a few hundred seconds, and the chi-square test reads it as a measurement fault:
+    R scaling then discards the very measurements that would pull the filter back, and the
+    process-fault detector locks itself out for 1000 s (results/rise_time.md). The jump is against
+    the slow mean, not against the healthy 3, so an R that is too small (a NIS several times 3
+    on every interval) does not trigger it. A magnetometer fault shows in the field magnitude,
+    which does not depend on the attitude; the second interval and the gate on each keep a fault
+    that enters mid-interval (a zeroed axis whose field component is small) from taking the
+    threshold off. The constants were chosen on development seeds (7,000,000 + 1000 k + i and
+    7,200,000 + 1000 k + i, the validation suite's scenarios), not on a suite (results/README.md).
+    Written ``,nis_jump=R`` after a ``model:`` spec (alone or with ``,fallback_nis=F``: the
+    fallback acts first, the guard on top) or after ``best_constant``. The state (consecutive
+    count, decisions left) is kept per row of the batch and cleared at ``episode_start``."""
+
+    option = "nis_jump"
+    _value = 1.0
+    MEAN_GATE = 0.5  # |mean normalised field-magnitude residual| below this
+    RMS_GATE = 0.7  # log10 RMS of the normalised field-magnitude residual below this (5 x nominal; an R mismatch of 3 x stays healthy)
+    CONFIRM = 2  # consecutive intervals with the jump and a healthy field magnitude
+    WINDOW_S = 1000.0  # [s] the threshold stays at the top this long after the last trigger
+
+    def __init__(self, inner, nis_ratio: float, action_names: Sequence[str], decision_interval_s: float, startup_hold_s: float):
+        if "chi2_threshold" not in action_names:
+            raise ConfigError("nis_jump needs a policy that sets chi2_threshold; this one does not")
+        if startup_hold_s > ELAPSED_CAP_S:
+            raise ConfigError(
+                f"nis_jump reads the end of the start-up hold from the elapsed-time entry, which saturates at {ELAPSED_CAP_S:g} s; startup_hold_s = {startup_hold_s:g}"
+            )
+        super().__init__(inner, nis_ratio)
+        self._cols = [list(action_names).index("chi2_threshold")]
+        self._window = int(math.ceil(self.WINDOW_S / decision_interval_s - 1e-9))
+        # the elapsed-time entry at the end of the hold, less half a decision interval (float32 observations)
+        t_on_s = max(startup_hold_s - 0.5 * decision_interval_s, 0.0)
+        self._elapsed_on = math.log10(1.0 + t_on_s / ELAPSED_SCALE_S) / math.log10(1.0 + ELAPSED_CAP_S / ELAPSED_SCALE_S)
+        self._run: np.ndarray | None = None  # per row: consecutive intervals with the gated jump
+        self._left: np.ndarray | None = None  # per row: decisions the guard stays on
+        self.decisions_on = self.decisions = 0
+
+    def mask(self, observation, episode_start=None) -> np.ndarray:
+        """Which rows of a batch of observations take the threshold at the top of its range."""
+        obs = np.atleast_2d(np.asarray(observation, dtype=np.float32))
+        n = obs.shape[0]
+        if self._run is None or self._run.shape[0] != n:
+            self._run, self._left = np.zeros(n, np.int64), np.zeros(n, np.int64)
+        if episode_start is not None:
+            new = np.broadcast_to(np.asarray(episode_start, bool), (n,))
+            self._run[new] = 0
+            self._left[new] = 0
+        jump = obs[:, O_NIS_MEAN] - obs[:, O_NIS_SLOW] >= self._threshold
+        healthy = (np.abs(obs[:, O_R_MEAN]) < self.MEAN_GATE) & (obs[:, O_R_RMS] < self.RMS_GATE)
+        self._run = np.where(jump & healthy, self._run + 1, 0)
+        trigger = (self._run >= self.CONFIRM) & (obs[:, O_ELAPSED] >= self._elapsed_on)
+        self._left = np.where(trigger, self._window, np.where(healthy, self._left, 0))
+        on = self._left > 0
+        self._left = np.maximum(self._left - 1, 0)
+        self.decisions_on += int(on.sum())
+        self.decisions += n
+        return on
+
+
 #: options after a ``model:`` spec's run directory (``model:RUN_DIR[@best],fallback_nis=R``) or
-#: after ``best_constant[:FILE]`` (the recovery options only): (low, high], low excluded; one at a time
-MODEL_OPTIONS = {"fallback_nis": (1.0, 1e6), "recover_nis": (1.0, 1e6), "recover_latched_nis": (1.0, 1e6)}
-CONSTANT_OPTIONS = ("recover_nis", "recover_latched_nis")
+#: after ``best_constant[:FILE]`` (the recovery options and nis_jump): (low, high], low excluded; one at a
+#: time, except that nis_jump may join one of the others
+MODEL_OPTIONS = {"fallback_nis": (1.0, 1e6), "recover_nis": (1.0, 1e6), "recover_latched_nis": (1.0, 1e6), "nis_jump": (1.0, 1e6)}
+CONSTANT_OPTIONS = ("recover_nis", "recover_latched_nis", "nis_jump")
 
 
 def _allowed_options(names: Sequence[str]) -> str:
@@ -337,8 +407,9 @@ def _parse_options(spec: str, parts: Sequence[str], names: Sequence[str]) -> dic
         if not (lo < x <= hi):
             raise ConfigError(f"policy {spec!r}: {k} = {v.strip()} is out of range: allowed {lo:g} < {k} <= {hi:g}")
         options[k] = x
-    if len(options) > 1:
-        raise ConfigError(f"policy {spec!r}: {' and '.join(options)} are alternatives; give one")
+    alternatives = [k for k in options if k != "nis_jump"]
+    if len(alternatives) > 1:
+        raise ConfigError(f"policy {spec!r}: {' and '.join(alternatives)} are alternatives; give one")
     return options
 
 
@@ -358,7 +429,7 @@ def _split_options(body: str) -> tuple[str, list[str]]:
 
 
 def split_model_spec(spec: str) -> tuple[str, str, dict[str, float]]:
-    """``model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R]`` -> (run directory, ``""`` or
+    """``model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J]`` -> (run directory, ``""`` or
     ``"best"``, options). The directory is returned as written and may hold commas; a malformed
     spec raises a one-line ConfigError."""
     head, opts = _split_options(spec.split(":", 1)[1])
@@ -372,7 +443,7 @@ def split_model_spec(spec: str) -> tuple[str, str, dict[str, float]]:
 
 
 def split_constant_spec(spec: str) -> tuple[str, dict[str, float]]:
-    """``best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R]`` -> (the file or ``""``, options).
+    """``best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J]`` -> (the file or ``""``, options).
     The file may hold commas."""
     head, opts = _split_options(spec)
     name, _, path = head.partition(":")
@@ -422,8 +493,8 @@ def run_dirs_of(path: str) -> list[str]:
 POLICY_SPECS = (
     "paper, ukf, q_only, r_only, oracle, process_fault, random, "
     "constant:gamma=G,chi2_threshold=T[,mu=M,pf_threshold=Z,pf_cap_deg_h=C,pf_refractory_s=S,q_max_ratio=R], "
-    "best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R], "
-    "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R]"
+    "best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J], "
+    "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J]"
 )
 
 
@@ -461,11 +532,22 @@ def _recover(spec: str, policy, options: dict[str, float], action_names: Sequenc
         raise ConfigError(f"policy {spec!r}: {exc}") from None
 
 
+def _jump_guard(spec: str, policy, options: dict[str, float], action_names: Sequence[str], env_cfg: EnvConfig):
+    """``policy`` inside a :class:`JumpGuardPolicy` if ``options`` asks for one, else ``policy``."""
+    if "nis_jump" not in options:
+        return policy
+    try:
+        return JumpGuardPolicy(policy, options["nis_jump"], action_names, env_cfg.decision_interval_s, env_cfg.startup_hold_s)
+    except ConfigError as exc:
+        raise ConfigError(f"policy {spec!r}: {exc}") from None
+
+
 def policy_from_spec(spec: str, env_cfg: EnvConfig):
     """``paper | ukf | q_only | r_only | oracle | random | constant:gamma=G,chi2_threshold=T
-    | best_constant[:PATH][,recover_nis=R | ,recover_latched_nis=R]
-    | model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R]``
-    (``@best``: the run's held-out-selected model; the options: :class:`FallbackPolicy`, :class:`RecoverPolicy`).
+    | best_constant[:PATH][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J]
+    | model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J]``
+    (``@best``: the run's held-out-selected model; the options: :class:`FallbackPolicy`, :class:`RecoverPolicy`,
+    :class:`JumpGuardPolicy`).
 
     Every malformed spec raises :class:`ConfigError` naming it and the allowed forms."""
     from raukf_gym.policies import REFERENCE_POLICIES, make_policy
@@ -483,9 +565,9 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
             )
         pol = LearnedPolicy(runs[0], which=which or "final")
         pol.check_spaces(env_cfg, spec)
-        if "fallback_nis" in options:
-            return FallbackPolicy(pol, options["fallback_nis"])
-        return _recover(spec, pol, options, pol.adapt_env(env_cfg).action.learned())
+        names = pol.adapt_env(env_cfg).action.learned()
+        guarded = FallbackPolicy(pol, options["fallback_nis"]) if "fallback_nis" in options else _recover(spec, pol, options, names)
+        return _jump_guard(spec, guarded, options, names, pol.adapt_env(env_cfg))
     if spec == "best_constant" or spec.startswith(("best_constant:", "best_constant,")):
         path, options = split_constant_spec(spec)
         path = path or DEFAULT_BEST_CONSTANT
@@ -503,7 +585,8 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
         except (ValueError, TypeError) as exc:
             raise ConfigError(f"policy {spec!r}: {exc}") from None
         p.name = "best_constant"
-        return _recover(spec, p, options, env_cfg.action.learned())
+        names = env_cfg.action.learned()
+        return _jump_guard(spec, _recover(spec, p, options, names), options, names, env_cfg)
     if spec.startswith("constant:"):
         kw = _constant_kwargs(spec)
         try:

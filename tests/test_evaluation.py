@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import shutil
 
@@ -318,6 +319,97 @@ def test_latched_recovery_waits_for_a_healthy_filter_after_a_faulty_magnetometer
     assert pol.name == "ones,recover_latched_nis=10"
 
 
+def _elapsed_entry(t_s: float) -> float:
+    from raukf_gym.envs.layout import ELAPSED_CAP_S, ELAPSED_SCALE_S
+
+    return math.log10(1.0 + min(t_s, ELAPSED_CAP_S) / ELAPSED_SCALE_S) / math.log10(1.0 + ELAPSED_CAP_S / ELAPSED_SCALE_S)
+
+
+def test_jump_guard_takes_the_threshold_off_after_two_gated_jumps_by_hand():
+    """Four rows over fourteen 100-s intervals by hand, ``nis_jump=10`` (a jump: nis_mean -
+    nis_mean_slow >= 1), the hold ending at 500 s, the window 1000 s = 10 decisions. Row 0: jumps
+    on intervals 1-2 before the hold's end (no trigger), then on 5-6: the threshold (column 1) is
+    at +1 from interval 6 through 15, ten decisions. Row 1: the same jumps, the field magnitude
+    faulty on interval 6: never on. Row 2: triggered at 6, a faulty interval at 9 drops it at once
+    and for good. Row 3: triggered at 6, ``episode_start`` at 8 clears it. The other entries keep
+    the policy's 0.5."""
+    from raukf_gym.envs.layout import N_OBS, O_ELAPSED, O_NIS_MEAN, O_NIS_SLOW, O_R_MEAN, O_R_RMS
+    from raukf_gym.evaluation import JumpGuardPolicy
+    from raukf_gym.validation import ConfigError
+
+    class _Halves(_Ones):
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return np.full(np.shape(observation)[:-1] + (3,), 0.5, np.float32), None
+
+    pol = JumpGuardPolicy(_Halves(), 10.0, ("gamma", "chi2_threshold", "q_max_ratio"), decision_interval_s=100.0, startup_hold_s=500.0)
+    n_steps = 17
+    on = []
+    for k in range(n_steps):
+        obs = np.zeros((4, N_OBS), np.float32)
+        obs[:, O_ELAPSED] = _elapsed_entry(100.0 * k)
+        obs[:, O_NIS_SLOW] = 0.3
+        if k in (1, 2, 5, 6):
+            obs[:, O_NIS_MEAN] = 1.5  # a jump of 1.2 (16 x the slow mean)
+        if k == 6:
+            obs[1, O_R_MEAN] = 0.6  # beyond the 0.5 gate
+        if k == 9:
+            obs[2, O_R_RMS] = 0.8  # beyond the 0.7 gate
+        start = np.array([k == 0] * 3 + [k in (0, 8)])
+        action, _ = pol.predict(obs, episode_start=start)
+        assert np.all(action[:, [0, 2]] == 0.5)
+        assert set(action[:, 1].tolist()) <= {0.5, 1.0}
+        on.append((action[:, 1] == 1.0).tolist())
+    rows = np.array(on).T
+    assert rows[0].tolist() == [False] * 6 + [True] * 10 + [False]
+    assert not rows[1].any()
+    assert rows[2].tolist() == [False] * 6 + [True] * 3 + [False] * 8
+    assert rows[3].tolist() == [False] * 6 + [True] * 2 + [False] * 9
+    assert (pol.decisions_on, pol.decisions) == (15, 4 * n_steps)
+    assert pol.name == "ones,nis_jump=10"
+    single, _ = pol.predict(np.zeros(N_OBS, np.float32))  # a single observation: a new batch of one
+    assert single.tolist() == [0.5] * 3
+    with pytest.raises(ConfigError, match="sets chi2_threshold"):
+        JumpGuardPolicy(_Halves(), 10.0, ("gamma", "q_max_ratio"), 100.0, 4000.0)
+    with pytest.raises(ConfigError, match="saturates at 10000 s"):
+        JumpGuardPolicy(_Halves(), 10.0, ("gamma", "chi2_threshold"), 100.0, 20000.0)
+
+
+def test_jump_guard_spec_options():
+    from raukf_gym.evaluation import policy_labels, split_constant_spec, split_model_spec
+    from raukf_gym.validation import ConfigError
+
+    assert split_model_spec("model:runs/a@best,fallback_nis=10,nis_jump=6.3") == ("runs/a", "best", {"fallback_nis": 10.0, "nis_jump": 6.3})
+    assert split_model_spec("model:runs/a,nis_jump=6") == ("runs/a", "", {"nis_jump": 6.0})
+    assert split_constant_spec("best_constant,nis_jump=6.3") == ("", {"nis_jump": 6.3})
+    assert split_constant_spec("best_constant,recover_nis=10,nis_jump=6") == ("", {"recover_nis": 10.0, "nis_jump": 6.0})
+    assert policy_labels(["best_constant", "best_constant,nis_jump=6.3"])["best_constant,nis_jump=6.3"] == "best_constant,nis_jump=6.3"
+    for bad, words in [("model:runs/a,fallback_nis=10,recover_nis=10,nis_jump=6", "fallback_nis and recover_nis are alternatives"),
+                       ("model:runs/a,nis_jump=1", "out of range"), ("best_constant,nis_jump=x", "not a number")]:  # fmt: skip
+        with pytest.raises(ConfigError, match=words):
+            split_model_spec(bad) if bad.startswith("model:") else split_constant_spec(bad)
+
+
+def test_jump_guard_on_the_best_constant_answers_a_large_gyro_bias_step(tmp_path, tiny_env_config):
+    """``best_constant,nis_jump=J``: with J so large that no jump reaches it, the same episodes as
+    ``best_constant``; a 300 deg/h gyro-bias step after the start-up hold leaves the constant far
+    off (43-51 deg), and the guard (J = 6.3) takes the threshold off while the NIS climbs and
+    brings both episodes to under 5 deg (measured when this test was written)."""
+    from raukf_gym.cli import main as cli_main
+
+    step = {"kind": "gyro_bias_step", "axis": "y", "t_start_s": 4100.0, "duration_s": 1900.0, "size": 300.0}
+    suite = {"env_config": tiny_env_config, "seeds": 2, "base_seed": 1500000,
+             "scenarios": [{"name": "step", "duration_s": 6000.0, "randomize": None, "faults": [step]}]}  # fmt: skip
+    (tmp_path / "suite.yaml").write_text(yaml.safe_dump(suite))
+    out = tmp_path / "eval"
+    specs = ["best_constant", "best_constant,nis_jump=1e6", "best_constant,nis_jump=6.3"]
+    assert cli_main(["evaluate", "--suite", str(tmp_path / "suite.yaml"), "--policies", *specs, "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    by = {}
+    for r in csv.DictReader(open(out / "runs.csv")):
+        by.setdefault(r["policy"], []).append(float(r["attitude_rmse_deg"]))
+    assert by["best_constant,nis_jump=1e6"] == by["best_constant"]
+    assert min(by["best_constant"]) > 30.0 and max(by["best_constant,nis_jump=6.3"]) < 6.0, by  # 43.2, 50.8 -> 4.6, 4.3 deg
+
+
 def test_recovery_on_the_best_constant_is_the_constant_until_the_filter_is_lost(tmp_path, tiny_env_config):
     """``best_constant,recover_nis=R``: with R so large that the slow NIS never reaches it, the same
     episodes as ``best_constant``. A 300 deg/h gyro-bias step after the 4000-s start-up hold leaves
@@ -343,7 +435,8 @@ def test_recovery_on_the_best_constant_is_the_constant_until_the_filter_is_lost(
 def test_a_fallback_policy_is_evaluated_beside_its_model(tmp_path, trained_run, tiny_env_config):
     """``model:DIR@best`` and ``model:DIR@best,fallback_nis=R`` are two policies of one campaign;
     with R so large that the slow NIS never reaches it, the fallback changes nothing; nor does the
-    latched recovery, on a copy of the run in a directory whose name holds a comma."""
+    latched recovery, on a copy of the run in a directory whose name holds a comma, nor the
+    fallback with the jump guard on top (J so large that no jump reaches it)."""
     from raukf_gym.cli import main as cli_main
 
     suite = {"env_config": tiny_env_config, "seeds": 2, "base_seed": 1500000,
@@ -352,15 +445,17 @@ def test_a_fallback_policy_is_evaluated_beside_its_model(tmp_path, trained_run, 
     out = tmp_path / "eval"
     comma_run = tmp_path / "runs" / "tiny,copy"  # a run directory with a comma takes options too
     shutil.copytree(trained_run, comma_run)
-    specs = ["paper", f"model:{trained_run}@best", f"model:{trained_run}@best,fallback_nis=1e6", f"model:{comma_run}@best,recover_latched_nis=1e6"]
+    both = f"model:{trained_run}@best,fallback_nis=1e6,nis_jump=1e6"
+    specs = ["paper", f"model:{trained_run}@best", f"model:{trained_run}@best,fallback_nis=1e6", f"model:{comma_run}@best,recover_latched_nis=1e6", both]
     assert cli_main(["evaluate", "--suite", str(tmp_path / "suite.yaml"), "--policies", *specs, "--out", str(out), "--workers", "1", "--quiet"]) == 0
     rows = list(csv.DictReader(open(out / "runs.csv")))
     by = {}
     for r in rows:
         by.setdefault(r["policy"], []).append(float(r["attitude_rmse_deg"]))
     plain, gated, copied = "learned:tiny@best", "learned:tiny@best,fallback_nis=1e6", "learned:tiny,copy@best,recover_latched_nis=1e6"
-    assert sorted(by) == sorted(["paper", plain, gated, copied])
-    assert by[gated] == by[plain] == by[copied]
+    jumped = "learned:tiny@best,fallback_nis=1e6,nis_jump=1e6"
+    assert sorted(by) == sorted(["paper", plain, gated, copied, jumped])
+    assert by[gated] == by[plain] == by[copied] == by[jumped]
 
 
 def test_a_suite_in_an_env_with_lost_reset_reports_its_resets(tmp_path, tiny_env_config):
