@@ -53,6 +53,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/detection_triggered.py": ["--quick"],
         "benchmarks/rise_time.py": ["--quick"],
         "benchmarks/hindsight_bound.py": ["--quick"],
+        "benchmarks/jump_guard.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]

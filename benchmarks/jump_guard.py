@@ -1,0 +1,167 @@
+"""The NIS-jump guard (``best_constant,nis_jump=J``, :class:`raukf_gym.evaluation.JumpGuardPolicy`)
+and the variants it was chosen from, on development seeds only: the validation suite's scenarios
+on seeds 7,000,000 + 1000 k + i (16 per scenario) and 7,200,000 + 1000 k + i (32), and two
+20000-s scenarios of the training distribution with a fault in every episode (every magnetometer
+fault kind; the trained gyro-bias steps and ramps), 48 seeds each from 7,311,000 + 1000 k (seen
+when the guard was chosen) and from 7,300,000 + 1000 k (run after the decision).
+
+    python benchmarks/jump_guard.py    # -> results/jump_guard.md (about 3 minutes on 2 cores)
+
+Each variant is the best constant with the chi-square threshold at the top of its range (1000)
+for 1000 s after the interval mean NIS has been at least J times its own slow mean on C
+consecutive intervals with ``|mag_residual_mean|`` below the gate on each, after the start-up
+hold; it drops on an interval whose field magnitude is not healthy. The shipped guard is J = 6.3,
+C = 2, gate 0.5. Cells: the mean RMSE / the constant's, then the mean fault-window maximum / the
+constant's where the scenario has a fault, then the share of decisions with the guard on. No
+suite's seeds: the fourteenth pass of issue 11 decided on the validation suite and on the third
+holdout with the shipped guard (results/README.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+SUITE = os.path.join(REPO, "configs", "scenarios", "validation.yaml")
+CONSTANT = os.path.join(REPO, "results", "tuning", "best_constant.json")
+#: (label, seeds per scenario, base seed, extra scenarios instead of the suite's)
+SEED_SETS = [("A: 7,000,000 + 1000 k + i", 16, 7_000_000, False), ("B: 7,200,000 + 1000 k + i", 32, 7_200_000, False),
+             ("C: a fault in every episode, 7,311,000 + 1000 k + i", 48, 7_311_000, True),
+             ("D: the same two scenarios on 7,300,000 + 1000 k + i, run after the decision", 48, 7_300_000, True)]  # fmt: skip
+#: label -> (J, consecutive intervals, |mag_residual_mean| gate); None: the best constant
+VARIANTS: dict[str, tuple[float, int, float] | None] = {
+    "constant": None,
+    "J 3.16, 1 interval, gate 1.0": (10**0.5, 1, 1.0),
+    "J 6.3, 1 interval, gate 1.0": (6.3, 1, 1.0),
+    "J 3.16, 2 intervals, gate 1.0": (10**0.5, 2, 1.0),
+    "J 6.3, 2 intervals, gate 1.0": (6.3, 2, 1.0),
+    "J 3.16, 2 intervals, gate 0.5": (10**0.5, 2, 0.5),
+    "J 6.3, 2 intervals, gate 0.5 (shipped)": (6.3, 2, 0.5),
+}
+EXTRA_KINDS = {
+    "every_mag_fault": ("mag_bias_step", "mag_drift", "mag_noise", "mag_spikes", "mag_stuck", "mag_scale", "mag_zero", "mag_dropout"),
+    "trained_gyro_faults": ("gyro_bias_step", "gyro_bias_ramp"),
+}
+
+
+def suite_for(base_seed: int, extra: bool):
+    """The validation suite on ``base_seed``, or (``extra``) the two fault scenarios built from its
+    ``long_horizon`` (the training distribution) with 20000-s episodes and a fault in each."""
+    from raukf_gym.evaluation import load_suite
+
+    suite = dataclasses.replace(load_suite(SUITE), base_seed=base_seed)
+    if not extra:
+        return suite
+    lh = next(s for s in suite.scenarios if s.name == "long_horizon")
+    scenarios = []
+    for name, kinds in EXTRA_KINDS.items():
+        faults = dataclasses.replace(lh.randomize.faults, probability=1.0, kinds=kinds, kind_weights={})
+        scenarios.append(dataclasses.replace(lh, name=name, duration_s=20000.0, rmse_window_s=None, randomize=dataclasses.replace(lh.randomize, faults=faults)))
+    return dataclasses.replace(suite, scenarios=tuple(scenarios))
+
+
+def run_variant(label: str, scenario: str, n_seeds: int, base_seed: int, extra: bool) -> dict:
+    """One variant on one scenario's first ``n_seeds`` seeds."""
+    from raukf_gym.evaluation import JumpGuardPolicy, policy_from_spec, run_scenario
+
+    suite = suite_for(base_seed, extra)
+    sc = next(s for s in suite.scenarios if s.name == scenario)
+    made = []
+
+    def make(env_cfg):
+        v = VARIANTS[label]
+        if v is None:
+            p = policy_from_spec(f"best_constant:{CONSTANT}", env_cfg)
+        else:
+            j, confirm, gate = v
+            p = policy_from_spec(f"best_constant:{CONSTANT},nis_jump={j!r}", env_cfg)
+            assert isinstance(p, JumpGuardPolicy)
+            p.CONFIRM, p.MEAN_GATE = confirm, gate  # instance values: the class keeps the shipped ones
+        made.append(p)
+        return p
+
+    rows = run_scenario(suite, sc, make, label, suite.scenario_seeds(scenario, n_seeds))
+    p = made[0]
+    return {
+        "label": label,
+        "scenario": scenario,
+        "rmse": [float(r["attitude_rmse_deg"]) for r in rows],
+        "fw_max": [float(r["fault_window_max_deg"]) for r in rows],
+        "on": p.decisions_on / p.decisions if getattr(p, "decisions", 0) else 0.0,
+    }
+
+
+def table(res: list[dict], labels: list[str], scenarios: list[str]) -> list[str]:
+    by = {(r["label"], r["scenario"]): r for r in res}
+    const_sum = sum(np.mean(by[("constant", sc)]["rmse"]) for sc in scenarios)
+    lines = ["| variant | suite mean [deg] (x constant) | " + " | ".join(f"`{sc}`" for sc in scenarios) + " |", "|" + "---|" * (2 + len(scenarios))]
+    for lab in labels:
+        s = sum(np.mean(by[(lab, sc)]["rmse"]) for sc in scenarios)
+        cells = [f"{s / len(scenarios):.4g} ({s / const_sum:.3f})"]
+        for sc in scenarios:
+            r, c = by[(lab, sc)], by[("constant", sc)]
+            cell = f"{np.mean(r['rmse']) / np.mean(c['rmse']):.3f}"
+            if np.all(np.isfinite(c["fw_max"])):
+                cell += f", {np.mean(r['fw_max']) / np.mean(c['fw_max']):.3f}"
+            cells.append(cell + f"; on {r['on']:.3f}")
+        lines.append("| " + " | ".join([lab, *cells]) + " |")
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default=os.path.join(REPO, "results", "jump_guard.md"))
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 1 seed, the first seed set, two variants; not the benchmark")
+    args = ap.parse_args()
+    if args.workers < 1:
+        ap.exit(2, f"error: --workers {args.workers}: at least 1\n")
+    os.environ.setdefault("RAUKF_GYM_THREADS", "1")
+    from raukf_gym.atomic import write_text_atomic
+
+    labels = list(VARIANTS)
+    seed_sets = SEED_SETS
+    if args.quick:
+        labels, seed_sets = ["constant", labels[-1]], [(SEED_SETS[0][0], 1, SEED_SETS[0][2], False)]
+    with open(CONSTANT) as fh:
+        json.load(fh)  # fails here, before any episode runs, if the constant is missing
+    t0 = time.perf_counter()
+    sections = []
+    with ProcessPoolExecutor(args.workers) as pool:
+        for name, n, base, extra in seed_sets:
+            scenarios = [s.name for s in suite_for(base, extra).scenarios]
+            jobs = list(itertools.product(labels, scenarios))
+            res = [f.result() for f in [pool.submit(run_variant, lab, sc, n, base, extra) for lab, sc in jobs]]
+            sections += ["", f"## Seed set {name}, {n} seeds per scenario", "", *table(res, labels, scenarios)]
+    el = time.perf_counter() - t0
+    lines = [
+        "# The NIS-jump guard on the best constant, and the variants it was chosen from (development seeds)",
+        "",
+        f"Made by `python benchmarks/jump_guard.py{' --quick' if args.quick else ''}` on {time.strftime('%Y-%m-%d')} in {el:.0f} s. "
+        "The best constant (`results/tuning/best_constant.json`) and `best_constant,nis_jump=J` with the consecutive intervals "
+        "and the field-magnitude gate changed (the script's docstring has the rule). Cells: mean RMSE / the constant's, then the "
+        "mean fault-window maximum / the constant's where the scenario has a fault, then the share of decisions with the guard "
+        "on. Development seeds only, in no suite. The variants are the order in which the guard was found: one interval let a "
+        "magnetometer axis read as zero through (its field component small, the field magnitude almost healthy) on "
+        "`unseen_dropout_and_zero`; two intervals with the 1.0 gate let one more through on seed set B; the 0.5 gate is the "
+        "shipped guard. Seed set D was run after the validation suite and the third holdout had decided: there one stuck "
+        "magnetometer axis (seed 7300002, the constant already 1.61 deg off) passes the gate and ends at 7.61 deg.",
+        *sections,
+    ]
+    write_text_atomic(args.out, "\n".join(lines) + "\n")
+    print(f"wrote {args.out} ({el:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
