@@ -1,8 +1,8 @@
 """What the scripts that re-run some episodes of a campaign share (``readiness.py``,
 ``detection_triggered.py``, ``rise_time.py``, ``hindsight_bound.py``): the command line (workers,
 seeds per scenario at most the campaign's, the output file, a smoke mode for the tests), one
-scenario's episodes, the best constant's values, and the check that those episodes are the
-campaign's own."""
+scenario's episodes, the best constant's values, the check that those episodes are the
+campaign's own, and the rows of a table of rules against the constant."""
 
 from __future__ import annotations
 
@@ -10,7 +10,9 @@ import argparse
 import csv
 import json
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
+
+import numpy as np
 
 
 def parse_campaign_args(
@@ -58,3 +60,23 @@ def check_campaign_episodes(runs_csv: str, policy: str, results: Iterable[tuple[
             want = ref[(scenario, s)]
             if abs(v - want) > 1e-6 * max(1.0, want):
                 raise SystemExit(f"error: {what} on {scenario} seed {s} gives {v!r} deg, evaluate's runs.csv {want!r}; nothing written")
+
+
+def ratio_rows(by: dict, labels: Sequence[str], scenarios: Sequence[str], on_digits: int = 2) -> list[str]:
+    """Markdown rows, one per label: the suite mean RMSE [deg] and its ratio to ``constant``'s,
+    then per scenario the mean RMSE / the constant's, the mean fault-window maximum / the
+    constant's where the scenario has a fault, and the share of decisions the rule was on.
+    ``by[(label, scenario)]`` holds ``rmse``, ``fw_max`` (per episode) and ``on``."""
+    const_sum = sum(np.mean(by[("constant", sc)]["rmse"]) for sc in scenarios)
+    rows = []
+    for lab in labels:
+        s = sum(np.mean(by[(lab, sc)]["rmse"]) for sc in scenarios)
+        cells = [f"{s / len(scenarios):.4g} ({s / const_sum:.3f})"]
+        for sc in scenarios:
+            r, c = by[(lab, sc)], by[("constant", sc)]
+            cell = f"{np.mean(r['rmse']) / np.mean(c['rmse']):.3f}"
+            if np.all(np.isfinite(c["fw_max"])):
+                cell += f", {np.mean(r['fw_max']) / np.mean(c['fw_max']):.3f}"
+            cells.append(cell + f"; on {r['on']:.{on_digits}f}")
+        rows.append("| " + " | ".join([lab, *cells]) + " |")
+    return rows

@@ -29,7 +29,7 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from benchmarks.campaign_args import check_campaign_episodes, constant_values, parse_campaign_args, scenario_episodes  # noqa: E402
+from benchmarks.campaign_args import check_campaign_episodes, constant_values, parse_campaign_args, ratio_rows, scenario_episodes  # noqa: E402
 from benchmarks.suite_headroom import DetectionRule, OnsetSwitch  # noqa: E402
 
 SUITE = os.path.join(REPO, "configs", "scenarios", "validation_dt25.yaml")
@@ -108,7 +108,6 @@ def main() -> None:
     el = time.perf_counter() - t0
     check_campaign_episodes(RUNS, "best_constant", [(r["scenario"], r["seeds"], r["rmse"]) for r in res if r["label"] == "constant"], "the constant")
     by = {(r["label"], r["scenario"]): r for r in res}
-    const_sum = sum(np.mean(by[("constant", sc)]["rmse"]) for sc in scenarios)
     lines = [
         "# The clairvoyant switch's setting, triggered by the process-fault detector",
         "",
@@ -123,16 +122,7 @@ def main() -> None:
         "| rule | suite mean [deg] (x constant) | " + " | ".join(f"`{sc}`" for sc in scenarios) + " |",
         "|" + "---|" * (2 + len(scenarios)),
     ]
-    for lab in labels:
-        s = sum(np.mean(by[(lab, sc)]["rmse"]) for sc in scenarios)
-        cells = [f"{s / len(scenarios):.4g} ({s / const_sum:.3f})"]
-        for sc in scenarios:
-            r, c = by[(lab, sc)], by[("constant", sc)]
-            cell = f"{np.mean(r['rmse']) / np.mean(c['rmse']):.3f}"
-            if np.all(np.isfinite(c["fw_max"])):
-                cell += f", {np.mean(r['fw_max']) / np.mean(c['fw_max']):.3f}"
-            cells.append(cell + f"; on {r['on']:.2f}")
-        lines.append("| " + " | ".join([lab, *cells]) + " |")
+    lines += ratio_rows(by, labels, scenarios)
     lines += [
         "",
         "## The clairvoyant switch, late",

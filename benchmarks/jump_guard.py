@@ -28,10 +28,10 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-import numpy as np
-
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
+
+from benchmarks.campaign_args import ratio_rows  # noqa: E402
 
 SUITE = os.path.join(REPO, "configs", "scenarios", "validation.yaml")
 CONSTANT = os.path.join(REPO, "results", "tuning", "best_constant.json")
@@ -104,19 +104,8 @@ def run_variant(label: str, scenario: str, n_seeds: int, base_seed: int, extra: 
 
 def table(res: list[dict], labels: list[str], scenarios: list[str]) -> list[str]:
     by = {(r["label"], r["scenario"]): r for r in res}
-    const_sum = sum(np.mean(by[("constant", sc)]["rmse"]) for sc in scenarios)
-    lines = ["| variant | suite mean [deg] (x constant) | " + " | ".join(f"`{sc}`" for sc in scenarios) + " |", "|" + "---|" * (2 + len(scenarios))]
-    for lab in labels:
-        s = sum(np.mean(by[(lab, sc)]["rmse"]) for sc in scenarios)
-        cells = [f"{s / len(scenarios):.4g} ({s / const_sum:.3f})"]
-        for sc in scenarios:
-            r, c = by[(lab, sc)], by[("constant", sc)]
-            cell = f"{np.mean(r['rmse']) / np.mean(c['rmse']):.3f}"
-            if np.all(np.isfinite(c["fw_max"])):
-                cell += f", {np.mean(r['fw_max']) / np.mean(c['fw_max']):.3f}"
-            cells.append(cell + f"; on {r['on']:.3f}")
-        lines.append("| " + " | ".join([lab, *cells]) + " |")
-    return lines
+    header = ["| variant | suite mean [deg] (x constant) | " + " | ".join(f"`{sc}`" for sc in scenarios) + " |", "|" + "---|" * (2 + len(scenarios))]
+    return header + ratio_rows(by, labels, scenarios, on_digits=3)
 
 
 def main() -> None:
