@@ -203,10 +203,11 @@ class LearnedPolicy:
 class _GuardedPolicy:
     """A policy with a guard on its action: on every row of a batch of observations that
     :meth:`mask` selects, the entries ``_cols`` (every entry when None) take ``_value``. The guard
-    reads the observation only, never truth; its trigger is the slow mean NIS (``nis_mean_slow``:
-    log10(mean NIS / 3) low-passed with a 1000-s time constant, the newest frame's entry also when
-    frames are stacked) at or above ``log10(nis_ratio)``. Subclasses set ``option`` (the spec's
-    option name) and :meth:`mask`."""
+    reads the observation only, never truth (the newest frame's entries when frames are stacked).
+    :meth:`lost` is the slow mean NIS (``nis_mean_slow``: log10(mean NIS / 3) low-passed with a
+    1000-s time constant) at or above ``log10(nis_ratio)``, the trigger of the fallback and the
+    recovery; :class:`JumpGuardPolicy` reads ``nis_ratio`` as the jump of the interval NIS over
+    that slow mean instead. Subclasses set ``option`` (the spec's option name) and :meth:`mask`."""
 
     option = ""
     _cols: list[int] | None = None
@@ -323,13 +324,16 @@ class JumpGuardPolicy(_GuardedPolicy):
     process-fault detector locks itself out for 1000 s (results/rise_time.md). The jump is against
     the slow mean, not against the healthy 3, so an R that is too small (a NIS several times 3
     on every interval) does not trigger it. A magnetometer fault shows in the field magnitude,
-    which does not depend on the attitude; the second interval and the gate on each keep a fault
-    that enters mid-interval (a zeroed axis whose field component is small) from taking the
-    threshold off. The constants were chosen on development seeds (7,000,000 + 1000 k + i and
-    7,200,000 + 1000 k + i, the validation suite's scenarios), not on a suite (results/README.md).
-    Written ``,nis_jump=R`` after a ``model:`` spec (alone or with ``,fallback_nis=F``: the
-    fallback acts first, the guard on top) or after ``best_constant``. The state (consecutive
-    count, decisions left) is kept per row of the batch and cleared at ``episode_start``."""
+    which does not depend on the attitude; the second interval and the gate on each keep most
+    faults that enter mid-interval from taking the threshold off. Not all: a zeroed or stuck axis
+    whose field component is small leaves the magnitude healthy and gets through, and a NIS that
+    rises slowly triggers the guard too late to help (the third holdout, results/README.md, where
+    it was tried and not kept). The constants were chosen on development seeds (7,000,000 + 1000 k
+    + i and 7,200,000 + 1000 k + i, the validation suite's scenarios), not on a suite
+    (``benchmarks/jump_guard.py``). Written ``,nis_jump=J`` after a ``model:`` spec (alone or with
+    ``,fallback_nis=F``: the fallback acts first, the guard on top) or after ``best_constant``. The
+    state (consecutive count, decisions left) is kept per row of the batch, advances once per
+    :meth:`predict` (one call a decision) and is cleared at ``episode_start``."""
 
     option = "nis_jump"
     _value = 1.0
@@ -565,9 +569,10 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
             )
         pol = LearnedPolicy(runs[0], which=which or "final")
         pol.check_spaces(env_cfg, spec)
-        names = pol.adapt_env(env_cfg).action.learned()
+        own_env = pol.adapt_env(env_cfg)
+        names = own_env.action.learned()
         guarded = FallbackPolicy(pol, options["fallback_nis"]) if "fallback_nis" in options else _recover(spec, pol, options, names)
-        return _jump_guard(spec, guarded, options, names, pol.adapt_env(env_cfg))
+        return _jump_guard(spec, guarded, options, names, own_env)
     if spec == "best_constant" or spec.startswith(("best_constant:", "best_constant,")):
         path, options = split_constant_spec(spec)
         path = path or DEFAULT_BEST_CONSTANT

@@ -326,7 +326,7 @@ def _elapsed_entry(t_s: float) -> float:
 
 
 def test_jump_guard_takes_the_threshold_off_after_two_gated_jumps_by_hand():
-    """Four rows over fourteen 100-s intervals by hand, ``nis_jump=10`` (a jump: nis_mean -
+    """Four rows over seventeen 100-s intervals by hand, ``nis_jump=10`` (a jump: nis_mean -
     nis_mean_slow >= 1), the hold ending at 500 s, the window 1000 s = 10 decisions. Row 0: jumps
     on intervals 1-2 before the hold's end (no trigger), then on 5-6: the threshold (column 1) is
     at +1 from interval 6 through 15, ten decisions. Row 1: the same jumps, the field magnitude
