@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
-import json
 import os
 import sys
 import time
@@ -31,7 +30,7 @@ from concurrent.futures import ProcessPoolExecutor
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from benchmarks.campaign_args import ratio_rows  # noqa: E402
+from benchmarks.campaign_args import constant_values, ratio_rows  # noqa: E402
 
 SUITE = os.path.join(REPO, "configs", "scenarios", "validation.yaml")
 CONSTANT = os.path.join(REPO, "results", "tuning", "best_constant.json")
@@ -123,8 +122,7 @@ def main() -> None:
     seed_sets = SEED_SETS
     if args.quick:
         labels, seed_sets = ["constant", labels[-1]], [(SEED_SETS[0][0], 1, SEED_SETS[0][2], False)]
-    with open(CONSTANT) as fh:
-        json.load(fh)  # fails here, before any episode runs, if the constant is missing
+    constant_values(CONSTANT)  # fails here, before any episode runs, if the constant is missing
     t0 = time.perf_counter()
     sections = []
     with ProcessPoolExecutor(args.workers) as pool:
