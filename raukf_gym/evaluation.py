@@ -27,7 +27,7 @@ import numpy as np
 
 from raukf_gym.atomic import write_csv_atomic, write_json_atomic, write_text_atomic
 from raukf_gym.envs.config import ACTION_NAMES, OFF_AT_ZERO_NAMES, EnvConfig, ScenarioDistribution, draw_scenario, env_config_from
-from raukf_gym.envs.layout import ELAPSED_CAP_S, ELAPSED_SCALE_S, O_ELAPSED, O_NIS_MEAN, O_NIS_SLOW, O_R_MEAN, O_R_RMS
+from raukf_gym.envs.layout import ELAPSED_CAP_S, ELAPSED_SCALE_S, N_OBS, O_ELAPSED, O_NIS_MEAN, O_NIS_SLOW, O_R_MEAN, O_R_RMS
 from raukf_gym.envs.lost_reset import latch_faulty
 from raukf_gym.metrics import LOST_BOUND_DEG, LOST_ERROR_DEG
 from raukf_gym.paths import resolve_input
@@ -372,13 +372,56 @@ class JumpGuardPolicy(_GuardedPolicy):
         jump = obs[:, O_NIS_MEAN] - obs[:, O_NIS_SLOW] >= self._threshold
         healthy = (np.abs(obs[:, O_R_MEAN]) < self.MEAN_GATE) & (obs[:, O_R_RMS] < self.RMS_GATE)
         self._run = np.where(jump & healthy, self._run + 1, 0)
-        trigger = (self._run >= self.CONFIRM) & (obs[:, O_ELAPSED] >= self._elapsed_on)
+        trigger = self._confirm(obs, (self._run >= self.CONFIRM) & (obs[:, O_ELAPSED] >= self._elapsed_on), episode_start)
         self._left = np.where(trigger, self._window, np.where(healthy, self._left, 0))
         on = self._left > 0
         self._left = np.maximum(self._left - 1, 0)
         self.decisions_on += int(on.sum())
         self.decisions += n
         return on
+
+    def _confirm(self, obs: np.ndarray, trigger: np.ndarray, episode_start=None) -> np.ndarray:
+        """The rows whose trigger stands (all of them here; :class:`VetoedJumpGuardPolicy` vetoes some)."""
+        return trigger
+
+
+class VetoedJumpGuardPolicy(JumpGuardPolicy):
+    """:class:`JumpGuardPolicy` whose every trigger a learned classifier may veto: the trigger
+    stands only where ``veto_trees`` (:class:`raukf_gym.trees.BoostedTrees` on this interval's
+    observation and the previous one's, ``2 N_OBS`` features) gives a probability above
+    ``VETO_BELOW`` that taking the threshold off lowers the episode's RMSE. The classifier is fitted
+    on rollouts of the training distribution (``benchmarks/rollout_veto.py``); it reads the
+    observation only. The previous observation is kept per row and set to the current one at
+    ``episode_start``."""
+
+    VETO_BELOW = 0.5  # the trigger stands where the classifier's probability is above this
+
+    def __init__(self, inner, nis_ratio: float, action_names: Sequence[str], decision_interval_s: float, startup_hold_s: float, veto_trees, label: str = "veto"):
+        super().__init__(inner, nis_ratio, action_names, decision_interval_s, startup_hold_s)
+        if veto_trees.n_features != 2 * N_OBS:
+            raise ConfigError(f"the veto classifier takes {veto_trees.n_features} features; this observation gives 2 x {N_OBS}")
+        self.veto_trees = veto_trees
+        self.name += f",{label}"
+        self._prev: np.ndarray | None = None
+        self.triggers = self.vetoed = 0
+
+    def _confirm(self, obs: np.ndarray, trigger: np.ndarray, episode_start=None) -> np.ndarray:
+        if obs.shape[1] != N_OBS:
+            raise ValueError(f"the veto reads one observation of {N_OBS} entries a row (no frame stacking); got {obs.shape[1]}")
+        if self._prev is None or self._prev.shape != obs.shape:
+            self._prev = obs.copy()
+        if episode_start is not None:
+            new = np.broadcast_to(np.asarray(episode_start, bool), (obs.shape[0],))
+            self._prev[new] = obs[new]
+        out = trigger.copy()
+        if trigger.any():
+            rows = np.nonzero(trigger)[0]
+            stands = self.veto_trees.probability(np.concatenate([obs[rows], self._prev[rows]], axis=1)) > self.VETO_BELOW
+            out[rows[~stands]] = False
+            self.triggers += len(rows)
+            self.vetoed += int((~stands).sum())
+        self._prev = obs.copy()
+        return out
 
 
 #: options after a ``model:`` spec's run directory (``model:RUN_DIR[@best],fallback_nis=R``) or

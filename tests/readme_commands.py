@@ -54,6 +54,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/rise_time.py": ["--quick"],
         "benchmarks/hindsight_bound.py": ["--quick"],
         "benchmarks/jump_guard.py": ["--quick"],
+        "benchmarks/rollout_veto.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]

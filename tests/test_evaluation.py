@@ -29,6 +29,8 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
     assert holdout_2.scenarios == holdout.scenarios and holdout_2.env_config == holdout.env_config
     holdout_3 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_3.yaml"))  # the third holdout (the recurrent pass)
     assert holdout_3.scenarios == holdout.scenarios and holdout_3.env_config == holdout.env_config
+    holdout_4 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_4.yaml"))  # the fourth holdout (the fifteenth pass)
+    assert holdout_4.scenarios == holdout.scenarios and holdout_4.env_config == holdout.env_config
     reset_3 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_3_lost_reset.yaml"))  # the third holdout with the reset (the eighth pass)
     assert reset_3.scenarios == holdout.scenarios and reset_3.all_seeds() == holdout_3.all_seeds() and reset_3.env_config == reset.env_config
     val_reset = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_lost_reset.yaml"))  # the selection episodes of runs/ppo_lost_reset
@@ -45,6 +47,7 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
         "validation holdout": holdout.all_seeds(),
         "second validation holdout": holdout_2.all_seeds(),
         "third validation holdout": holdout_3.all_seeds(),
+        "fourth validation holdout": holdout_4.all_seeds(),
         "test": test.all_seeds(),
         "test before issue 11": range(1_000_000, 1_000_010),
         "test of RAUKF-v1 (issue 11)": range(2_000_000, 2_000_010),
@@ -55,7 +58,7 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
         "training env streams": range(0, 1000),
     }
     assert len(val.all_seeds()) == len(test.all_seeds()) == len(test.scenarios) * test.seeds  # independent draws per scenario
-    assert len(holdout.all_seeds()) == len(holdout_2.all_seeds()) == len(holdout_3.all_seeds()) == len(holdout.scenarios) * 50
+    assert len(holdout.all_seeds()) == len(holdout_2.all_seeds()) == len(holdout_3.all_seeds()) == len(holdout_4.all_seeds()) == len(holdout.scenarios) * 50
     names = list(ranges)
     for i, a in enumerate(names):
         for b in names[i + 1 :]:
@@ -372,6 +375,56 @@ def test_jump_guard_takes_the_threshold_off_after_two_gated_jumps_by_hand():
         JumpGuardPolicy(_Halves(), 10.0, ("gamma", "q_max_ratio"), 100.0, 4000.0)
     with pytest.raises(ConfigError, match="saturates at 10000 s"):
         JumpGuardPolicy(_Halves(), 10.0, ("gamma", "chi2_threshold"), 100.0, 20000.0)
+
+
+def _hand_trees(n_features: int, nodes: list[tuple[int, float, int, int, float]], baseline: float = 0.0):
+    """A one-tree classifier by hand: nodes (feature, threshold, left, right, leaf value); a node whose left is -1 is a leaf."""
+    from raukf_gym.trees import BoostedTrees, Tree
+
+    f, t, l, r, v = (np.array(c) for c in zip(*nodes))
+    tree = Tree(np.maximum(f, 0).astype(np.int64), t.astype(float), np.maximum(l, 0).astype(np.int64), np.maximum(r, 0).astype(np.int64), l < 0, v.astype(float))
+    return BoostedTrees(baseline, (tree,), n_features)
+
+
+def test_vetoed_jump_guard_lets_only_the_triggers_the_classifier_passes_stand_by_hand():
+    """The guard of the test above (nis_jump=10, hold 500 s, jumps on intervals 5-6) on three rows,
+    and a tree by hand: the trigger stands (log-odds +5) where this interval's
+    ``mag_residual_mean`` <= 0.2 and the previous interval's ``mag_residual_rms`` <= 0.4, else it
+    is vetoed (-5). Row 0 stands: on from interval 6 for ten decisions. Row 1 has
+    ``mag_residual_mean`` 0.3 on interval 6 (inside the guard's 0.5 gate): vetoed. Row 2 has
+    ``mag_residual_rms`` 0.5 on interval 5 (inside the 0.7 gate), read as the previous interval at
+    6: vetoed. Three triggers, two vetoed."""
+    from raukf_gym.envs.layout import N_OBS, O_ELAPSED, O_NIS_MEAN, O_NIS_SLOW, O_R_MEAN, O_R_RMS
+    from raukf_gym.evaluation import VetoedJumpGuardPolicy
+    from raukf_gym.validation import ConfigError
+
+    class _Halves(_Ones):
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return np.full(np.shape(observation)[:-1] + (3,), 0.5, np.float32), None
+
+    leaf = (-1, 0.0, -1, -1)
+    trees = _hand_trees(2 * N_OBS, [(O_R_MEAN, 0.2, 1, 4, 0.0), (N_OBS + O_R_RMS, 0.4, 2, 3, 0.0), (*leaf, 5.0), (*leaf, -5.0), (*leaf, -5.0)])
+    pol = VetoedJumpGuardPolicy(_Halves(), 10.0, ("gamma", "chi2_threshold", "q_max_ratio"), 100.0, 500.0, trees)
+    on = []
+    for k in range(17):
+        obs = np.zeros((3, N_OBS), np.float32)
+        obs[:, O_ELAPSED] = _elapsed_entry(100.0 * k)
+        obs[:, O_NIS_SLOW] = 0.3
+        if k in (5, 6):
+            obs[:, O_NIS_MEAN] = 1.5
+        if k == 6:
+            obs[1, O_R_MEAN] = 0.3
+        if k == 5:
+            obs[2, O_R_RMS] = 0.5
+        action, _ = pol.predict(obs, episode_start=np.full(3, k == 0))
+        on.append((action[:, 1] == 1.0).tolist())
+    rows = np.array(on).T
+    assert rows[0].tolist() == [False] * 6 + [True] * 10 + [False]
+    assert not rows[1].any() and not rows[2].any()
+    assert (pol.triggers, pol.vetoed, pol.decisions_on) == (3, 2, 10)
+    assert pol.name == "ones,nis_jump=10,veto"
+    with pytest.raises(ConfigError, match="takes 3 features"):
+        VetoedJumpGuardPolicy(_Halves(), 10.0, ("gamma", "chi2_threshold"), 100.0, 500.0, _hand_trees(3, [(-1, 0.0, -1, -1, 1.0)]))
 
 
 def test_jump_guard_spec_options():
