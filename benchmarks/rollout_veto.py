@@ -28,7 +28,9 @@ labels). The veto lets a guard trigger stand where its probability is above 0.5
 ``dev``: the validation suite's scenarios on development seeds (the guard's seed sets of
 ``benchmarks/jump_guard.py``). ``suite``: any suite's own seeds, the output of ``raukf-gym
 evaluate`` (summary.md with the targets, the across-seed IQM and CIs, runs.csv) for paper, the
-best constant, the guard on it and the vetoed guard of every training seed (``learned``).
+best constant, the guard on it and the vetoed guard of every training seed (``learned``). With
+``--inner model:RUN_SET[,option=value]`` (a multi-seed training) the guard and the vetoed guard
+sit on that run set's run of each training seed instead of on the constant (``learned:<name>,...``).
 """
 
 from __future__ import annotations
@@ -60,6 +62,12 @@ CANDIDATE_JUMP = float(np.log10(2.0))  # nis_mean - nis_mean_slow at or above th
 WINDOW = 10  # decisions the threshold stays off (1000 s at 100 s a decision)
 GUARD = 6.3
 TREE_KWARGS = {"max_depth": 2, "n_trees": 100, "learning_rate": 0.05, "min_samples_leaf": 20}
+
+
+def fail(message: str) -> None:
+    """One line on stderr and exit status 2 (bad input; nothing written)."""
+    print(message, file=sys.stderr)
+    raise SystemExit(2)
 
 
 def chunk_seed(chunk: int, i: int) -> int:
@@ -186,7 +194,7 @@ def train(args) -> None:
         x = np.concatenate([ch["x"] for ch in mine])
         gain = np.concatenate([ch["gain"] for ch in mine])
         if len(gain) < 2 or len(set((gain > 0).tolist())) < 2:
-            raise SystemExit(f"error: training seed {s}: {len(gain)} candidates, not both gains and losses; nothing written")
+            fail(f"error: training seed {s}: {len(gain)} candidates, not both gains and losses; nothing written")
         trees = fit_classifier(x, gain > 0, np.abs(gain) / np.abs(gain).mean(), seed=s, **TREE_KWARGS)
         training = {
             "seed": s, "chunks": [c for js, c in jobs if js == s], "episodes": int(sum(ch["episodes"] for ch in mine)), "candidates": int(len(gain)),
@@ -221,49 +229,86 @@ def load_veto(path: str):
     return BoostedTrees.from_json(data, path)
 
 
-def make_policy(label: str, env_cfg, veto_file: str | None):
-    from raukf_gym.evaluation import VetoedJumpGuardPolicy, policy_from_spec
+@dataclasses.dataclass(frozen=True)
+class Entry:
+    """One policy run of a campaign: its table label, the spec of the policy under the guard,
+    the guard (``none``, ``plain`` or ``veto``), the veto's classifier file and the training seed."""
 
-    if label == "paper":
-        return policy_from_spec("paper", env_cfg)
-    if label == "best_constant":
-        return policy_from_spec(f"best_constant:{CONSTANT}", env_cfg)
-    guard = policy_from_spec(f"best_constant:{CONSTANT},nis_jump={GUARD}", env_cfg)
-    if veto_file is None:
-        return guard
-    return VetoedJumpGuardPolicy(guard.inner, GUARD, env_cfg.action.learned(), env_cfg.decision_interval_s, env_cfg.startup_hold_s, load_veto(veto_file))
+    label: str
+    base: str
+    guard: str = "none"
+    veto_file: str | None = None
+    train_seed: int | None = None
 
 
-def run_job(suite, scenario: str, label: str, seeds: list[int], veto_file: str | None, train_seed: int | None) -> dict:
+def make_policy(entry: Entry, env_cfg):
+    from raukf_gym.evaluation import JumpGuardPolicy, VetoedJumpGuardPolicy, policy_from_spec
+
+    base = policy_from_spec(entry.base, env_cfg)
+    if entry.guard == "none":
+        return base
+    own = base.adapt_env(env_cfg) if hasattr(base, "adapt_env") else env_cfg  # a learned run's own action mapping
+    args = (base, GUARD, own.action.learned(), own.decision_interval_s, own.startup_hold_s)
+    return JumpGuardPolicy(*args) if entry.guard == "plain" else VetoedJumpGuardPolicy(*args, load_veto(entry.veto_file))
+
+
+def run_job(suite, scenario: str, entry: Entry, seeds: list[int]) -> dict:
     from raukf_gym.evaluation import run_scenario
 
     sc = next(s for s in suite.scenarios if s.name == scenario)
     made = []
 
     def make(env_cfg):
-        made.append(make_policy(label, env_cfg, veto_file))
+        made.append(make_policy(entry, env_cfg))
         return made[-1]
 
-    rows = run_scenario(suite, sc, make, label, seeds)
+    rows = run_scenario(suite, sc, make, entry.label, seeds)
     p = made[0]
     for r in rows:
-        r["train_seed"] = "" if train_seed is None else int(train_seed)
+        r["train_seed"] = "" if entry.train_seed is None else int(entry.train_seed)
     return {"rows": rows, "on": p.decisions_on / p.decisions if getattr(p, "decisions", 0) else 0.0, "vetoed": (getattr(p, "vetoed", 0), getattr(p, "triggers", 0))}
 
 
-def policy_runs(out: str, quick: bool) -> list[tuple[str, str | None, int | None]]:
+def policy_runs(veto_dir: str, quick: bool, inner: str | None = None) -> list[Entry]:
+    """The constant, the guard on it, and the vetoed guard of every training seed (``learned``) on
+    the constant or, with ``inner`` (``model:RUN_SET[,option=...]``, a multi-seed training), on
+    that run set's run of the same training seed, beside the same runs under the plain guard."""
+    from raukf_gym.evaluation import _run_seed, run_dirs_of, split_model_spec
+    from raukf_gym.paths import resolve_input
+    from raukf_gym.validation import ConfigError
+
     seeds = TRAIN_SEEDS[:1] if quick else TRAIN_SEEDS
-    return [("best_constant", None, None), (f"best_constant,nis_jump={GUARD}", None, None)] + [("learned", veto_path(out, s), s) for s in seeds]
+    const = f"best_constant:{CONSTANT}"
+    out = [Entry("best_constant", const), Entry(f"best_constant,nis_jump={GUARD}", const, "plain")]
+    for s in seeds:
+        load_veto(veto_path(veto_dir, s))  # a missing or broken classifier stops here, before any episode
+    if inner is None:
+        return out + [Entry("learned", const, "veto", veto_path(veto_dir, s), s) for s in seeds]
+    if not inner.startswith("model:"):
+        raise ConfigError(f"--inner {inner!r}: allowed model:RUN_SET[,option=value] (a multi-seed training)")
+    path, which, _ = split_model_spec(inner)
+    suffix = inner[6 + len(path) :]
+    runs = {_run_seed(r): r for r in run_dirs_of(resolve_input(path))}
+    if not runs:
+        raise ConfigError(f"--inner {inner!r}: {path} holds no training run (no config.yaml)")
+    missing = [s for s in seeds if s not in runs]
+    if missing:
+        raise ConfigError(f"--inner {inner!r}: no run of training seed {missing} (it has {sorted(k for k in runs if k is not None)})")
+    name = os.path.basename(os.path.normpath(path)) + suffix
+    return out + [Entry(f"learned:{name},nis_jump={GUARD}", f"model:{runs[s]}{suffix}", "plain", None, s) for s in seeds] + [
+        Entry(f"learned:{name},nis_jump={GUARD},veto", f"model:{runs[s]}{suffix}", "veto", veto_path(veto_dir, s), s) for s in seeds
+    ]
 
 
 def dev(args) -> None:
     from benchmarks.jump_guard import SEED_SETS, suite_for
     from raukf_gym.atomic import write_text_atomic
+    from raukf_gym.validation import ConfigError
 
-    runs = policy_runs(args.veto_dir, args.quick)
-    for _, f, _ in runs:
-        if f is not None:
-            load_veto(f)  # a missing or broken classifier stops here, before any episode
+    try:
+        runs = policy_runs(args.veto_dir, args.quick, args.inner)
+    except ConfigError as exc:
+        fail(f"error: {exc}")
     seed_sets = [(SEED_SETS[0][0], 1, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
     t0 = time.perf_counter()
     sections = []
@@ -272,25 +317,27 @@ def dev(args) -> None:
             suite = suite_for(base, extra)
             scenarios = [s.name for s in suite.scenarios]
             jobs = list(itertools.product(runs, scenarios))
-            futs = [pool.submit(run_job, suite, sc, lab, suite.scenario_seeds(sc, n), f, ts) for (lab, f, ts), sc in jobs]
+            futs = [pool.submit(run_job, suite, sc, e, suite.scenario_seeds(sc, n)) for e, sc in jobs]
             by = {}
-            for ((lab, _, ts), sc), fu in zip(jobs, futs):
+            for (e, sc), fu in zip(jobs, futs):
                 res = fu.result()
-                key = "constant" if lab == "best_constant" else (f"veto, training seed {ts}" if ts is not None else "guard")
+                key = "constant" if e.label == "best_constant" else (f"{e.label}, training seed {e.train_seed}" if e.train_seed is not None else "guard")
                 by[(key, sc)] = {"rmse": [r["attitude_rmse_deg"] for r in res["rows"]], "fw_max": [r["fault_window_max_deg"] for r in res["rows"]], "on": res["on"]}
             labels = list(dict.fromkeys(k for k, _ in by))
             sections += ["", f"## Seed set {name}, {n} seeds per scenario", "",
                          "| policy | suite mean [deg] (x constant) | " + " | ".join(f"`{sc}`" for sc in scenarios) + " |", "|" + "---|" * (2 + len(scenarios)),
                          *ratio_rows(by, labels, scenarios, on_digits=3)]  # fmt: skip
     el = time.perf_counter() - t0
-    cmd = "python benchmarks/rollout_veto.py dev" + (" --quick" if args.quick else "")
+    cmd = "python benchmarks/rollout_veto.py dev" + (f" --inner {args.inner}" if args.inner else "") + (f" --out {args.out}" if args.out else "")
+    cmd += " --quick" if args.quick else ""
     head = [
         "# The NIS-jump guard with a learned veto, on development seeds",
         "",
         f"Made by `{cmd}` on {time.strftime('%Y-%m-%d')} in {el:.0f} s. The best constant, the guard on it (`best_constant,nis_jump={GUARD}`) "
         "and the guard whose triggers the classifier of each training seed may veto (`benchmarks/rollout_veto.py`'s docstring). Cells: "
         "the mean RMSE / the constant's, then the mean fault-window maximum / the constant's where the scenario has a fault, then the "
-        "share of decisions with the threshold off. Development seeds only, in no suite (the guard's seed sets, `results/jump_guard.md`).",
+        "share of decisions with the threshold off. Development seeds only, in no suite: the guard's seed sets (`results/jump_guard.md`), whose "
+        "labels say when the guard saw them; the classifiers saw none of them.",
     ]
     write_text_atomic(args.out or os.path.join(REPO, "results", "rollout_veto.md"), "\n".join(head + sections) + "\n")
     print(f"wrote {args.out or 'results/rollout_veto.md'} ({el:.0f} s)")
@@ -303,26 +350,24 @@ def suite_campaign(args) -> None:
 
     try:
         suite = load_suite(args.suite)
-        runs = policy_runs(args.veto_dir, args.quick)
-        for _, f, _ in runs:
-            if f is not None:
-                load_veto(f)
+        runs = policy_runs(args.veto_dir, args.quick, args.inner)
         n = 1 if args.quick else args.seeds
         scenario_seeds = {sc.name: suite.scenario_seeds(sc.name, n) for sc in suite.scenarios}
         out = check_out_dir(args.out, force=False)
     except ConfigError as exc:
-        raise SystemExit(f"error: {exc}") from None
-    runs = [("paper", None, None), *runs]
+        fail(f"error: {exc}")
+    runs = [Entry("paper", "paper"), *runs]
     t0 = time.perf_counter()
     jobs = list(itertools.product(suite.scenarios, runs))
     with ProcessPoolExecutor(args.workers) as pool:
-        futs = [pool.submit(run_job, suite, sc.name, lab, scenario_seeds[sc.name], f, ts) for sc, (lab, f, ts) in jobs]
+        futs = [pool.submit(run_job, suite, sc.name, e, scenario_seeds[sc.name]) for sc, e in jobs]
         results = [fu.result() for fu in futs]
     el = time.perf_counter() - t0
     rows = [r for res in results for r in res["rows"]]
-    cmd = f"python benchmarks/rollout_veto.py suite --suite {args.suite} --seeds {n} --out {args.out}" + (" --quick" if args.quick else "")
+    cmd = f"python benchmarks/rollout_veto.py suite --suite {args.suite} --seeds {n} --out {args.out}"
+    cmd += (f" --inner {args.inner}" if args.inner else "") + (" --quick" if args.quick else "")
     write_outputs(rows, suite, out, cmd, el)
-    vetoed = {f"{sc.name}#{ts}": res["vetoed"] for (sc, (lab, _, ts)), res in zip(jobs, results) if lab == "learned"}
+    vetoed = {f"{e.label}/{sc.name}#{e.train_seed}": res["vetoed"] for (sc, e), res in zip(jobs, results) if e.guard == "veto"}
     from raukf_gym.atomic import write_json_atomic
 
     write_json_atomic(os.path.join(out, "vetoed.json"), {"vetoed_of_triggers": vetoed, "command": cmd})
@@ -337,6 +382,9 @@ def main() -> None:
     ap.add_argument("--out", default=None, help="train: the classifiers' folder (default results/rollout_veto); dev: the table; suite: the campaign folder")
     ap.add_argument("--suite", default=os.path.join(REPO, "configs", "scenarios", "validation.yaml"))
     ap.add_argument("--seeds", type=int, default=20, help="suite: seeds per scenario")
+    ap.add_argument(
+        "--inner", default=None, help="dev, suite: model:RUN_SET[,option=value], a multi-seed training whose run of each training seed goes under the guard and the veto"
+    )
     ap.add_argument("--quick", action="store_true", help="a smoke run (tests): one training seed on 16 episodes a chunk, one seed a scenario; not the benchmark")
     args = ap.parse_args()
     if args.workers < 1:
@@ -345,6 +393,10 @@ def main() -> None:
         ap.exit(2, f"error: --seeds {args.seeds}: at least 1\n")
     if args.mode == "suite" and not args.out:
         ap.exit(2, "error: suite needs --out DIR (a new campaign folder)\n")
+    if args.mode == "train" and args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
+        ap.exit(2, f"error: --out {args.out}: a file; train writes the classifiers into a folder\n")
+    if args.mode == "dev" and args.out and os.path.isdir(args.out):
+        ap.exit(2, f"error: --out {args.out}: a folder; dev writes one markdown file\n")
     os.environ.setdefault("RAUKF_GYM_THREADS", "1")
     constant_values(CONSTANT)
     if args.mode == "train":

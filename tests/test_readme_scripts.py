@@ -17,7 +17,8 @@ from readme_commands import REPO, is_script, readme_blocks, readme_commands, tin
 @pytest.mark.parametrize("cmd", [c for c in readme_commands() if is_script(c)])
 def test_readme_script_runs(cmd, readme_workdir, tiny_env_config):
     words = shlex.split(cmd)
-    out = readme_workdir / (os.path.basename(words[1]) + ".md")
+    mode = [w for w in words[2:3] if not w.startswith("-")]  # a script with modes (rollout_veto.py train | dev | suite): one output each
+    out = readme_workdir / ".".join([os.path.basename(words[1]), *mode, "md"])
     # the scripts' own default output is the repository's results/: a test writes elsewhere
     r = subprocess.run([sys.executable, os.path.join(REPO, words[1]), *words[2:], *tiny_args(words[1:], tiny_env_config), "--out", str(out)],
                        capture_output=True, text=True, timeout=600)  # fmt: skip
