@@ -83,10 +83,9 @@ def train_env():
 
 def healthy(obs: np.ndarray) -> np.ndarray:
     """The guard's field-magnitude gate, row by row."""
-    from raukf_gym.envs.layout import O_R_MEAN, O_R_RMS
-    from raukf_gym.evaluation import JumpGuardPolicy as G
+    from raukf_gym.evaluation import JumpGuardPolicy, field_magnitude_healthy
 
-    return (np.abs(obs[:, O_R_MEAN]) < G.MEAN_GATE) & (obs[:, O_R_RMS] < G.RMS_GATE)
+    return field_magnitude_healthy(obs, JumpGuardPolicy.MEAN_GATE, JumpGuardPolicy.RMS_GATE)
 
 
 class ThresholdOffAt:

@@ -309,6 +309,12 @@ class RecoverPolicy(_GuardedPolicy):
         return lost & ~faulty
 
 
+def field_magnitude_healthy(obs: np.ndarray, mean_gate: float, rms_gate: float) -> np.ndarray:
+    """Rows of a 2-D batch of observations whose field-magnitude residual passes a gate:
+    ``|mag_residual_mean|`` < ``mean_gate`` and ``mag_residual_rms`` < ``rms_gate``."""
+    return (np.abs(obs[:, O_R_MEAN]) < mean_gate) & (obs[:, O_R_RMS] < rms_gate)
+
+
 class JumpGuardPolicy(_GuardedPolicy):
     """A policy whose chi2_threshold goes to the top of its action range (+1: 1000 in the shipped
     range, no R scaling) for ``WINDOW_S`` after the filter's interval mean NIS has jumped to at
@@ -365,14 +371,14 @@ class JumpGuardPolicy(_GuardedPolicy):
         n = obs.shape[0]
         if self._run is None or self._run.shape[0] != n:
             self._run, self._left = np.zeros(n, np.int64), np.zeros(n, np.int64)
-        if episode_start is not None:
-            new = np.broadcast_to(np.asarray(episode_start, bool), (n,))
+        new = None if episode_start is None else np.broadcast_to(np.asarray(episode_start, bool), (n,))
+        if new is not None:
             self._run[new] = 0
             self._left[new] = 0
         jump = obs[:, O_NIS_MEAN] - obs[:, O_NIS_SLOW] >= self._threshold
-        healthy = (np.abs(obs[:, O_R_MEAN]) < self.MEAN_GATE) & (obs[:, O_R_RMS] < self.RMS_GATE)
+        healthy = field_magnitude_healthy(obs, self.MEAN_GATE, self.RMS_GATE)
         self._run = np.where(jump & healthy, self._run + 1, 0)
-        trigger = self._confirm(obs, (self._run >= self.CONFIRM) & (obs[:, O_ELAPSED] >= self._elapsed_on), episode_start)
+        trigger = self._confirm(obs, (self._run >= self.CONFIRM) & (obs[:, O_ELAPSED] >= self._elapsed_on), new)
         self._left = np.where(trigger, self._window, np.where(healthy, self._left, 0))
         on = self._left > 0
         self._left = np.maximum(self._left - 1, 0)
@@ -380,8 +386,9 @@ class JumpGuardPolicy(_GuardedPolicy):
         self.decisions += n
         return on
 
-    def _confirm(self, obs: np.ndarray, trigger: np.ndarray, episode_start=None) -> np.ndarray:
-        """The rows whose trigger stands (all of them here; :class:`VetoedJumpGuardPolicy` vetoes some)."""
+    def _confirm(self, obs: np.ndarray, trigger: np.ndarray, new: np.ndarray | None) -> np.ndarray:
+        """The rows whose trigger stands (all of them here; :class:`VetoedJumpGuardPolicy` vetoes
+        some); ``new``: the rows whose episode starts here (None: no row's)."""
         return trigger
 
 
@@ -405,13 +412,12 @@ class VetoedJumpGuardPolicy(JumpGuardPolicy):
         self._prev: np.ndarray | None = None
         self.triggers = self.vetoed = 0
 
-    def _confirm(self, obs: np.ndarray, trigger: np.ndarray, episode_start=None) -> np.ndarray:
+    def _confirm(self, obs: np.ndarray, trigger: np.ndarray, new: np.ndarray | None) -> np.ndarray:
         if obs.shape[1] != N_OBS:
             raise ValueError(f"the veto reads one observation of {N_OBS} entries a row (no frame stacking); got {obs.shape[1]}")
         if self._prev is None or self._prev.shape != obs.shape:
             self._prev = obs.copy()
-        if episode_start is not None:
-            new = np.broadcast_to(np.asarray(episode_start, bool), (obs.shape[0],))
+        if new is not None:
             self._prev[new] = obs[new]
         out = trigger.copy()
         if trigger.any():
