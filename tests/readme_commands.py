@@ -55,6 +55,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/hindsight_bound.py": ["--quick"],
         "benchmarks/jump_guard.py": ["--quick"],
         "benchmarks/rollout_veto.py": ["--quick"],
+        "benchmarks/onset_detections.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]
