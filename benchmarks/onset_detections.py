@@ -1,7 +1,7 @@
 """Process-fault detections at the onset of a magnetometer fault, and how much of the learned
 policies' fault-window losses they make, on development seeds only.
 
-    python benchmarks/onset_detections.py    # -> results/onset_detections.md (about 2 minutes on 2 cores)
+    python benchmarks/onset_detections.py    # -> results/onset_detections.md (about 9 minutes on 2 cores)
 
 Why: the learned policies that change many episodes (the ``ars_rmse_wide_gyro`` final models
 with the fallback and the NIS-jump guard) lose 1.27-1.53 x on the magnetometer faults'
@@ -23,12 +23,16 @@ the learned detector settings?). Seeds: the magnetometer-fault scenarios of the 
 ``every_mag_fault`` (every magnetometer fault kind, 20000-s episodes of the training distribution)
 on 7,311,000 + 1000 k + i and 7,300,000 + 1000 k + i (48 each).
 
-Last, on those two 48-seed sets, the best constant in the filter with the detector's bias-model
-test at every detection (``ISOLATION``: ``isolation_zp`` 0, with and without an
-``isolation_margin``) against the shipped filter: the onset detections, and what it costs on the
-trained gyro-bias steps and ramps (``trained_gyro_faults``: RMSE, fault-window maximum,
-detection delay). Information only: no suite's seeds, and it decides nothing; the shipped filter
-is unchanged.
+Then, on those two 48-seed sets, the best constant in the filter with other isolation settings
+(``ISOLATION``: the bias-model test at every detection, ``isolation_zp`` 0, with and without an
+``isolation_margin``; the single-axis rule, ``single_axis_level`` 0.1, 0.25, 0.5) against the
+shipped filter: the onset detections, and what each costs on the trained gyro-bias steps and
+ramps (``trained_gyro_faults``: RMSE, fault-window maximum, detection delay). Last, on every seed
+set and scenario, the constant, the guard, the learned runs and (level 0.25) the constant re-tuned
+in that filter (``results/tuning_single_axis/``), all in the filter with the single-axis rule at
+``SINGLE_AXIS_LEVELS``; the learned runs keep the action mapping of their training in the shipped
+filter. Information only: no suite's seeds, and it decides nothing; the shipped filter keeps the
+rule off.
 """
 
 from __future__ import annotations
@@ -61,7 +65,13 @@ ISOLATION = {
     "shipped (isolation_zp 4)": {},
     "isolation_zp 0 (the bias-model test at every detection)": {"isolation_zp": 0.0},
     "isolation_zp 0, isolation_margin 5": {"isolation_zp": 0.0, "isolation_margin": 5.0},
+    "single_axis_level 0.1": {"single_axis_level": 0.1},
+    "single_axis_level 0.25": {"single_axis_level": 0.25},
+    "single_axis_level 0.5": {"single_axis_level": 0.5},
 }
+#: the single-axis levels under which the constant and the learned runs run on every seed set
+SINGLE_AXIS_LEVELS = (0.25, 0.5)
+RETUNED = os.path.join(REPO, "results", "tuning_single_axis", "best_constant.json")  # tuned with single_axis_level 0.25
 GYRO_LOOK_S = 2000.0  # [s] a gyro fault's detection is looked for this long after its start
 #: label, model (None: the constant), detector entries held at action 0
 POLICIES = [("constant", None, False), ("guard", None, False)] + [
@@ -98,7 +108,7 @@ def make_policy(label: str, train_seed: int | None, held: bool, env_cfg):
     from raukf_gym.validation import ConfigError
 
     if train_seed is None:
-        spec = f"best_constant:{CONSTANT}" + (f",nis_jump={GUARD}" if label == "guard" else "")
+        spec = f"best_constant:{RETUNED if label == 'constant re-tuned' else CONSTANT}" + (f",nis_jump={GUARD}" if label == "guard" else "")
         return policy_from_spec(spec, env_cfg), env_cfg
     run = os.path.join(RUN_SET, f"{os.path.basename(RUN_SET)}__{train_seed}")
     inner = policy_from_spec(f"model:{run},fallback_nis=10", env_cfg)
@@ -114,9 +124,19 @@ def make_policy(label: str, train_seed: int | None, held: bool, env_cfg):
     return JumpGuardPolicy(inner, GUARD, names, own.decision_interval_s, own.startup_hold_s), own
 
 
-def run_job(base_seed: int, extra: bool, scenario: str, policy: tuple, n_seeds: int) -> dict:
+def with_process_fault(env_cfg, overrides: dict):
+    """``env_cfg`` with ``filter.process_fault`` fields replaced."""
+    if not overrides:
+        return env_cfg
+    pf = dataclasses.replace(env_cfg.filter.process_fault, **overrides)
+    return dataclasses.replace(env_cfg, filter=dataclasses.replace(env_cfg.filter, process_fault=pf))
+
+
+def run_job(base_seed: int, extra: bool, scenario: str, policy: tuple, n_seeds: int, overrides: dict | None = None) -> dict:
     """One policy on one scenario's first ``n_seeds`` seeds: per episode the RMSE, the fault-window
-    maximum and whether the detector fired within ``ONSET_S`` of the fault's start."""
+    maximum and whether the detector fired within ``ONSET_S`` of the fault's start. ``overrides``:
+    ``filter.process_fault`` fields the run's filter changes (a learned run keeps the action
+    mapping it was trained with; only its filter's detector differs)."""
     from raukf_gym.envs.config import draw_scenario
     from raukf_gym.evaluation import run_episodes, run_metrics, scenario_env_config
     from raukf_gym.filter import kernel as K
@@ -125,12 +145,23 @@ def run_job(base_seed: int, extra: bool, scenario: str, policy: tuple, n_seeds: 
     suite = suite_for(base_seed, extra)
     sc = next(s for s in suite.scenarios if s.name == scenario)
     p, env_cfg = make_policy(label, train_seed, held, scenario_env_config(suite, sc))
+    env_cfg = with_process_fault(env_cfg, overrides or {})
     seeds = suite.scenario_seeds(scenario, n_seeds)
-    core, recs = run_episodes(env_cfg, p, seeds, lambda rng, options: draw_scenario(env_cfg, rng))
+    faults = sc.faults  # a scenario's fixed faults replace the drawn ones (raukf_gym.evaluation.run_scenario)
+
+    def scenario_fn(rng, options):
+        drawn = draw_scenario(env_cfg, rng)
+        return dataclasses.replace(drawn, faults=faults) if faults else drawn
+
+    core, recs = run_episodes(env_cfg, p, seeds, scenario_fn)
     rows = run_metrics(sc, core, recs)
     dt = core.cfg.scenario.dt_s
     fire_s, lock_s = [], []
     for rec, scen in zip(recs, core.scenarios):
+        if not scen.faults:
+            fire_s.append(None)
+            lock_s.append(None)
+            continue
         k0 = int(round(scen.faults[0].t_start_s / dt))
         fired = np.nonzero(rec[k0 : k0 + int(round(ONSET_S / dt)), K.REC_PF_FIRED] > 0)[0]
         locked = np.nonzero(rec[k0 : k0 + int(round(LOCK_LOOK_S / dt)), K.REC_PF_LOCKED] > 0)[0]
@@ -160,8 +191,7 @@ def isolation_job(base_seed: int, scenario: str, setting: str, n_seeds: int) -> 
     suite = suite_for(base_seed, True)
     sc = next(s for s in suite.scenarios if s.name == scenario)
     env0 = scenario_env_config(suite, sc)
-    pf = dataclasses.replace(env0.filter.process_fault, **ISOLATION[setting])
-    env_cfg = dataclasses.replace(env0, filter=dataclasses.replace(env0.filter, process_fault=pf))
+    env_cfg = with_process_fault(env0, ISOLATION[setting])
     p = policy_from_spec(f"best_constant:{CONSTANT}", env_cfg)
     core, recs = run_episodes(env_cfg, p, suite.scenario_seeds(scenario, n_seeds), lambda rng, options: draw_scenario(env_cfg, rng))
     rows = run_metrics(sc, core, recs)
@@ -203,6 +233,38 @@ def isolation_table(res: list[dict], n: int) -> list[str]:
                 f"{g['rmse']:.4f}, {g['fw_max']:.4f} | {int((d < ONSET_S).sum())}/{n} | {np.median(d):.0f} |"
             )
     return lines
+
+
+def single_axis_rows(res: list[dict], level: float, scenarios: list[str], labels: list[str]) -> list[str]:
+    """Rows of the single-axis section for one seed set: per policy the suite mean RMSE against the
+    constant's (both in the filter with ``level``) and the scenarios more than 5 % worse (RMSE,
+    fault-window maximum); then the learned runs' mean over training seeds, worst two scenarios."""
+    by = {(r["label"], r["scenario"]): r for r in res}
+
+    def ratio(lab: str, sc: str, key: str) -> float:
+        c = np.asarray(by[("constant", sc)][key])
+        return float(np.mean(by[(lab, sc)][key]) / np.mean(c)) if np.all(np.isfinite(c)) else float("nan")
+
+    const_sum = sum(np.mean(by[("constant", sc)]["rmse"]) for sc in scenarios)
+    rows = []
+    for lab in labels:
+        tot = sum(np.mean(by[(lab, sc)]["rmse"]) for sc in scenarios) / const_sum
+        pairs = [(sc, ratio(lab, sc, "rmse"), ratio(lab, sc, "fw_max")) for sc in scenarios]
+        worse = [f"`{sc}` {rm:.3f}, {fm:.3f}" for sc, rm, fm in pairs if rm > 1.05 or fm > 1.05]
+        rows.append(f"| {level:g} | {lab} | {tot:.3f} | {'; '.join(worse) or '-'} |")
+    runs = [lab for lab in labels if lab.startswith("learned s")]
+    if len(runs) > 1:
+        cells = []
+        for sc in scenarios:
+            c = by[("constant", sc)]
+            rm = np.mean([np.mean(by[(lab, sc)]["rmse"]) for lab in runs]) / np.mean(c["rmse"])
+            fm = np.mean([np.mean(by[(lab, sc)]["fw_max"]) for lab in runs]) / np.mean(c["fw_max"]) if np.all(np.isfinite(c["fw_max"])) else float("nan")
+            cells.append((max(rm, fm if np.isfinite(fm) else 0.0), sc, rm, fm))
+        tot = np.mean([sum(np.mean(by[(lab, sc)]["rmse"]) for sc in scenarios) for lab in runs]) / const_sum
+        worst = sorted(cells)[-2:][::-1]
+        worst_cells = "; ".join(f"`{sc}` {rm:.3f}, {fm:.3f}" for _, sc, rm, fm in worst)
+        rows.append(f"| {level:g} | learned, mean over training seeds (the IQM of 3) | {tot:.3f} | worst: {worst_cells} |")
+    return rows
 
 
 def ratios(r: dict, c: dict, keep: np.ndarray) -> str:
@@ -283,7 +345,7 @@ def main() -> None:
         fail(f"error: {exc}")
     labels = [p[0] for p in policies]
     t0 = time.perf_counter()
-    sections, summary, iso_res = [], [], []
+    sections, summary, iso_res, sa_sections = [], [], [], []
     with ProcessPoolExecutor(args.workers) as pool:
         for name, n, base, extra in seed_sets:
             scenarios = MAG_SCENARIOS[extra]
@@ -297,6 +359,14 @@ def main() -> None:
                 lines, cells = section(res, sc, labels)
                 sections += lines
                 summary.append(f"| {name.split(':')[0]} | `{sc}` | " + " | ".join(cells) + " |")
+        sa_policies = [p for p in policies if not p[2]]  # the constant, the guard, the learned runs (detector entries their own)
+        for level in SINGLE_AXIS_LEVELS:
+            pols = sa_policies + ([("constant re-tuned", None, False)] if level == 0.25 else [])
+            for name, n, base, extra in seed_sets:
+                scenarios = [sc.name for sc in suite_for(base, extra).scenarios]
+                jobs = list(itertools.product(scenarios, pols))
+                res = [f.result() for f in [pool.submit(run_job, base, extra, sc, p, n, {"single_axis_level": level}) for sc, p in jobs]]
+                sa_sections += [(level, name, single_axis_rows(res, level, scenarios, [p[0] for p in pols]))]
         iso_sets = [s for s in seed_sets if s[3]]
         iso = [pool.submit(isolation_job, base, sc, st, n) for st in ISOLATION for _, n, base, _ in iso_sets for sc in ("every_mag_fault", "trained_gyro_faults")]
         iso_res = [f.result() for f in iso]
@@ -315,6 +385,21 @@ def main() -> None:
             "",
             *isolation_table(iso_res, n_iso),
         ]
+    sections += [
+        "",
+        "## The constant and the learned runs in the filter with the single-axis isolation",
+        "",
+        "Every policy in the filter with `filter.process_fault.single_axis_level` set (a detection needs the window's "
+        "statistic without each magnetometer axis above that x the threshold; `raukf_gym/filter/process_fault.py`), on every "
+        "seed set and scenario; the learned runs keep the action mapping they were trained with in the shipped filter "
+        "(a transfer: only their filter's detector differs). Ratios against the best constant in the same filter. "
+        "`constant re-tuned`: `results/tuning_single_axis/best_constant.json`, tuned with level 0.25. The mean over training "
+        "seeds is what issue 11's per-scenario target reads (worst two scenarios, RMSE and fault-window maximum).",
+    ]
+    for name in dict.fromkeys(n for _, n, _ in sa_sections):
+        sections += ["", f"### Seed set {name}", "", "| level | policy | suite mean (x constant) | scenarios more than 5 % worse (RMSE, fault-window max) |"]
+        sections += ["|---|---|---|---|"]
+        sections += [row for _, n_, rows in sa_sections if n_ == name for row in rows]
     el = time.perf_counter() - t0
     head = [
         "# Process-fault detections at a magnetometer fault's onset (development seeds)",

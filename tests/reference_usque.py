@@ -153,6 +153,8 @@ class ReferenceFaultIsolation:
         self.g = np.zeros((3, 3))
         self.M = np.zeros((3, 3, 3))
         self.M1 = np.zeros((3, 3, 3))
+        self.ga = np.zeros((3, 3, 3))  # single-axis isolation: per horizon and magnetometer axis left out
+        self.Ma = np.zeros((3, 3, 3, 3))
         self.d = np.zeros((3, 3))
         self.gp = np.zeros(3)
         self.mp = np.zeros(3)
@@ -168,6 +170,8 @@ class ReferenceFaultIsolation:
         self.g[:] = 0
         self.M[:] = 0
         self.M1[:] = 0
+        self.ga[:] = 0
+        self.Ma[:] = 0
         self.d[:] = 0
         self.armed = -1
         self.bank = {}
@@ -242,6 +246,12 @@ class ReferenceFaultIsolation:
             self.d[j] = lam * self.d[j] + (1 - lam) * dx[:3]
             self.M[j] = lam**2 * self.M[j] + J
             self.M1[j] = lam * self.M1[j] + J
+            if c.single_axis_level > 0:
+                for a in range(3):  # the other two axes' rows of H and their own 2 x 2 covariance
+                    keep = [i for i in range(3) if i != a]
+                    Ha, Sai = H[keep], np.linalg.inv(S[np.ix_(keep, keep)])
+                    self.ga[j, a] = lam * self.ga[j, a] + Ha.T @ Sai @ e[keep]
+                    self.Ma[j, a] = lam**2 * self.Ma[j, a] + Ha.T @ Sai @ Ha
             A = self.M[j] + c.eps * np.trace(self.M[j]) / 3.0 * np.eye(3)
             z[j] = self.g[j] @ np.linalg.solve(A, self.g[j]) / sig**2
         out["z"] = z
@@ -270,6 +280,11 @@ class ReferenceFaultIsolation:
             self.suspect = True
             self._clear()
             return out
+        if c.single_axis_level > 0:
+            for a in range(3):
+                Aa = self.Ma[jmax, a] + c.eps * np.trace(self.Ma[jmax, a]) / 3.0 * np.eye(3)
+                if self.ga[jmax, a] @ np.linalg.solve(Aa, self.ga[jmax, a]) / sig**2 < c.single_axis_level * thr:
+                    return out
         self.suspect = False
         if not by_window:  # the GLR's response: sized from its estimate of the bias step
             hyp = self.bank[slot]["gyro"]

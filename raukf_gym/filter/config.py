@@ -112,6 +112,13 @@ class ProcessFaultConfig:
     )
     isolation_zp: float = param(4.0, lo=0.0, hi=1e9, doc="the isolation margin applies where the magnitude residual's window statistic zp exceeds this (2 sigma)")
     isolation_long: bool = param(False, doc="compare the attitude and measurement-bias models on the longest window rather than the detecting one")
+    single_axis_level: float = param(
+        0.0,
+        lo=0.0,
+        hi=100.0,
+        doc="a detection needs the window's z without each magnetometer axis (its innovation left out) above this x the threshold: "
+        "evidence that one axis alone carries is a stuck, zeroed or scaled axis, not an attitude error (0: off)",
+    )
     arm_fraction: float = param(0.25, lo=0.0, hi=1.0, doc="arming level of the rise-time test, as a fraction of the threshold")
     lockout_s: float = param(300.0, lo=0.0, hi=1e7, doc="[s] no detection this long after a measurement-fault indication")
     lock_sigma: float = param(4.0, lo=0.0, lo_open=True, hi=1e3, doc="magnitude-residual level (in its own sigma) that indicates a measurement fault")
@@ -155,6 +162,7 @@ class ProcessFaultConfig:
         c[pf.PC_GLR_MIN_AGE] = round(self.glr_min_age_s / dt_s)
         c[pf.PC_GLR_THRESHOLD] = self.glr_threshold
         c[pf.PC_GLR_MARGIN] = self.glr_margin
+        c[pf.PC_SA_LEVEL] = self.single_axis_level
         return c
 
 

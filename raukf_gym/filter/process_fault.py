@@ -44,6 +44,12 @@ process fault is declared. ``s2`` skips the samples that indicate a fault. Two m
   ``suspect_lockout_s``; if no magnitude evidence came meanwhile, the next detection is accepted;
 - *bias model*: where ``zp > isolation_zp``, the windows also fit a constant measurement bias
   (``H = I``, statistic ``zb``), and a detection needs ``z - zb > isolation_margin``.
+- *single axis* (``single_axis_level`` > 0; off by default): a detection needs, for each
+  magnetometer axis ``a``, the window's ``z`` with that axis's innovation left out (the inverse
+  covariance of the other two, ``W - w_a w_a^T / W_aa`` with ``W = S^-1``) above
+  ``single_axis_level x threshold``. A stuck, zeroed or scaled axis puts its evidence on that axis
+  alone, and often moves the field magnitude too little for a lockout; an attitude error's
+  innovation ``b x dtheta`` stays on at least two axes as the field turns.
 
 **Detection and response.** A process fault is declared when ``max_j z_j > threshold`` (horizons
 from ``detect_from_horizon`` on) after ``start_s`` (the initial acquisition), outside a lockout,
@@ -119,7 +125,11 @@ GL_GAMMA_M = 37  # (9, 3): the same for a unit step of the true magnetometer bia
 GL_H_M = 64  # (3,) its score sum
 GL_C_M = 67  # (6,) its information sum
 N_GL = 73
-N_PF_STATE = PS_GLR + N_GLR_SLOTS * N_GL
+PS_SA = PS_GLR + N_GLR_SLOTS * N_GL  # single-axis isolation (PC_SA_LEVEL > 0), after the GLR bank:
+PS_SA_G = PS_SA  # (3 horizons, 3 magnetometer axes, 3) what axis a's innovation adds to the score sums g
+PS_SA_M = PS_SA + 27  # (3 horizons, 3 axes, 6) what it adds to the information sums M
+PS_SA_WORK = PS_SA + 81  # (9,) scratch: M (6) and g (3) of one window without one axis
+N_PF_STATE = PS_SA + 90
 
 # counters[b, :] columns the detector counts in (raukf_gym.filter.kernel tables the others)
 CNT_PF_FIRED = 8  # process-fault detections
@@ -156,7 +166,8 @@ PC_GLR_SPACING = 20  # [samples] between onset hypotheses
 PC_GLR_MIN_AGE = 21  # [samples] a hypothesis younger than this does not declare
 PC_GLR_THRESHOLD = 22  # detection threshold on the GLR statistic (chi-square, 3 dof, per hypothesis)
 PC_GLR_MARGIN = 23  # a GLR detection needs zg - zm above this (zm: the same onset's magnetometer-bias-step statistic)
-N_PF_CONST = 24
+PC_SA_LEVEL = 24  # a detection needs z without each magnetometer axis above this x the threshold (0: the rule is off)
+N_PF_CONST = 25
 
 # pf_out[:]: what one step of the detector reports (records and stats)
 PO_Z = 0  # (3,)
@@ -176,7 +187,8 @@ TM_H = 12  # 6: h of the attitude model (3), then of the measurement-bias model 
 TM_B = 18  # 3: predicted body field b = y_hat - b_m_hat [nT] (the GLR's H = [b x])
 TM_W = 21  # 3: estimated body rate w_meas - beta_hat [rad/s] (the GLR's propagation)
 TM_K = 24  # 27: the update's gain K (9, 3) row-major (the GLR's update; zero on a dropped sample)
-N_TERMS = 51
+TM_SA = 51  # 15: per magnetometer axis a, u_a = H^T S^-1 e_a (3), (S^-1 e)_a / (S^-1)_aa and 1 / (S^-1)_aa
+N_TERMS = 66
 
 
 def pf_reset_state(state: np.ndarray) -> None:
@@ -232,6 +244,17 @@ def pf_measurement_terms(b0, b1, b2, Sinv, e, terms):
     terms[TM_J + 3] = a11 * b2 - a21 * b1  # (0, 1)
     terms[TM_J + 4] = a12 * b2 - a22 * b1  # (0, 2)
     terms[TM_J + 5] = a22 * b0 - a02 * b2  # (1, 2)
+    # single-axis isolation: without axis a the inverse covariance is W - w_a w_a^T / W_aa (w_a its
+    # column a; the Schur complement), so the score loses u_a (S^-1 e)_a / W_aa and the information
+    # u_a u_a^T / W_aa, with u_a = H^T w_a = w_a x b
+    for a in range(3):
+        w0, w1, w2 = Sinv[0, a], Sinv[1, a], Sinv[2, a]
+        k = TM_SA + 5 * a
+        terms[k] = w1 * b2 - w2 * b1
+        terms[k + 1] = w2 * b0 - w0 * b2
+        terms[k + 2] = w0 * b1 - w1 * b0
+        terms[k + 3] = (se0 if a == 0 else (se1 if a == 1 else se2)) / Sinv[a, a]
+        terms[k + 4] = 1.0 / Sinv[a, a]
 
 
 @njit(cache=True, inline="always")
@@ -291,6 +314,8 @@ def _solve_packed(M6, g, eps, out):
 @njit(cache=True)
 def _clear_perpendicular(ps):
     for j in range(PS_G, PS_GP):
+        ps[j] = 0.0
+    for j in range(PS_SA_G, PS_SA_WORK):
         ps[j] = 0.0
     ps[PS_ARMED_SINCE] = -1.0
     _glr_clear(ps)
@@ -440,6 +465,19 @@ def _perpendicular_windows(ps, pc, terms, dx, scale, out):
             ps[im + i] = lam2 * ps[im + i] + terms[TM_J + i]
             ps[im1 + i] = lam * ps[im1 + i] + terms[TM_J + i]
             ps[imb + i] = lam2 * ps[imb + i] + terms[TM_J + 6 + i]
+        if pc[PC_SA_LEVEL] > 0.0:
+            for a in range(3):
+                k, isg, ism = TM_SA + 5 * a, PS_SA_G + 9 * j + 3 * a, PS_SA_M + 18 * j + 6 * a
+                u0, u1, u2, c, d = terms[k], terms[k + 1], terms[k + 2], terms[k + 3], terms[k + 4]
+                ps[isg] = lam * ps[isg] + u0 * c
+                ps[isg + 1] = lam * ps[isg + 1] + u1 * c
+                ps[isg + 2] = lam * ps[isg + 2] + u2 * c
+                ps[ism] = lam2 * ps[ism] + u0 * u0 * d
+                ps[ism + 1] = lam2 * ps[ism + 1] + u1 * u1 * d
+                ps[ism + 2] = lam2 * ps[ism + 2] + u2 * u2 * d
+                ps[ism + 3] = lam2 * ps[ism + 3] + u0 * u1 * d
+                ps[ism + 4] = lam2 * ps[ism + 4] + u0 * u2 * d
+                ps[ism + 5] = lam2 * ps[ism + 5] + u1 * u2 * d
         z = _quad_form_inv(ps, im, ig, pc[PC_EPS]) * scale
         ps[PS_Z + j] = z
         out[PO_Z + j] = z
@@ -450,9 +488,22 @@ def _perpendicular_windows(ps, pc, terms, dx, scale, out):
 
 
 @njit(cache=True, inline="always")
-def _isolated_as_process_fault(ps, pc, k1, jmax, scale, armed_since):
-    """The isolation rules at a crossing of the threshold (module docstring): False where the window
-    is better explained by a measurement fault (bias model, or a rise too fast for a gyro-bias change)."""
+def single_axis_z(ps, pc, j, a, scale):
+    """``z`` of horizon ``j``'s window without magnetometer axis ``a``'s innovation."""
+    im, ig = PS_M + 6 * j, PS_G + 3 * j
+    ism, isg = PS_SA_M + 18 * j + 6 * a, PS_SA_G + 9 * j + 3 * a
+    for i in range(6):
+        ps[PS_SA_WORK + i] = ps[im + i] - ps[ism + i]
+    for i in range(3):
+        ps[PS_SA_WORK + 6 + i] = ps[ig + i] - ps[isg + i]
+    return _quad_form_inv(ps, PS_SA_WORK, PS_SA_WORK + 6, pc[PC_EPS]) * scale
+
+
+@njit(cache=True, inline="always")
+def _isolated_as_process_fault(ps, pc, k1, jmax, scale, armed_since, thr):
+    """The isolation rules at a crossing of the threshold ``thr`` (module docstring): False where the
+    window is better explained by a measurement fault (bias model, a rise too fast for a gyro-bias
+    change, or evidence that one magnetometer axis alone carries)."""
     zp_now = max(ps[PS_ZP], ps[PS_ZP + 1], ps[PS_ZP + 2])
     j_iso = N_HORIZONS - 1 if pc[PC_ISO_LONG] > 0.5 else jmax
     if zp_now > pc[PC_ISO_ZP]:
@@ -472,6 +523,13 @@ def _isolated_as_process_fault(ps, pc, k1, jmax, scale, armed_since):
         ps[PS_SUSPECT] = 1.0
         _clear_perpendicular(ps)
         return False
+    if pc[PC_SA_LEVEL] > 0.0:
+        # a stuck, zeroed or scaled axis puts its evidence on that axis alone: without it the window
+        # is healthy. An attitude error's innovation b x dtheta stays on at least two axes as the
+        # field turns, so it passes once it has grown; a single-axis fault never does.
+        for a in range(3):
+            if single_axis_z(ps, pc, jmax, a, scale) < pc[PC_SA_LEVEL] * thr:
+                return False
     ps[PS_SUSPECT] = 0.0
     return True
 
@@ -593,7 +651,7 @@ def pf_step(ps, pp, pc, k1, have_meas, r, terms, dx, P, counters, out):
     by_window = zmax > thr
     if k1 < pc[PC_START] or k1 < ps[PS_NEXT_OK] or not (by_window or by_glr):
         return
-    if not _isolated_as_process_fault(ps, pc, k1, jmax, scale, ps[PS_ARMED_SINCE] if by_window else ps[PS_GLR_ARMED_SINCE]):
+    if not _isolated_as_process_fault(ps, pc, k1, jmax, scale, ps[PS_ARMED_SINCE] if by_window else ps[PS_GLR_ARMED_SINCE], thr):
         return
     counters[CNT_PF_FIRED] += 1
     out[PO_FIRED] = 1.0

@@ -24,11 +24,32 @@ def _gyro_step(t0, size, axis="y", dur=100000.0):
 GLR_ONLY = {"glr": True, "threshold": 1e9, "glr_threshold": 30.0, "glr_margin": 2.0}  # the windows cannot fire: every detection is the GLR's
 
 
-@pytest.mark.parametrize("variant,extra", [("raukf", {}), ("raukf_pf", {}), ("raukf", GLR_ONLY), ("raukf_pf", GLR_ONLY)])
+# the reference has no bias-model rule (isolation_zp); off here, it would hold back a crossing at 1778 s
+SINGLE_AXIS = {"single_axis_level": 0.25, "isolation_zp": 1e9}
+FIRST_DETECTION_S = 1280  # the windows' detector on this step
+
+
+def _single_axis_sums(ps: np.ndarray, j: int, a: int) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's window ``j`` without magnetometer axis ``a``: (M (3, 3), g (3,)), from its sums."""
+    m6 = ps[PF.PS_M + 6 * j : PF.PS_M + 6 * j + 6] - ps[PF.PS_SA_M + 18 * j + 6 * a : PF.PS_SA_M + 18 * j + 6 * a + 6]
+    g = ps[PF.PS_G + 3 * j : PF.PS_G + 3 * j + 3] - ps[PF.PS_SA_G + 9 * j + 3 * a : PF.PS_SA_G + 9 * j + 3 * a + 3]
+    xx, yy, zz, xy, xz, yz = m6
+    return np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]), g
+
+
+@pytest.mark.parametrize(
+    "variant,extra",
+    [("raukf", {}), ("raukf_pf", {}), ("raukf", GLR_ONLY), ("raukf_pf", GLR_ONLY), ("raukf_pf", SINGLE_AXIS)],
+)
 def test_statistics_detector_and_bump_match_a_numpy_reference(variant, extra):
     """Kernel against tests/reference_usque.py step by step through a 60 deg/h gyro-bias step, with
     the detector started early so that it fires and (raukf_pf) bumps P in the short run; with the
-    windows' detector, and with the bias-step GLR alone."""
+    windows' detector, with the bias-step GLR alone, and with the single-axis isolation (the
+    kernel's windows without each axis, kept as what that axis adds and taken off through the
+    Schur complement of S^-1, against the reference's own 2 x 2 covariance of the other two axes).
+    This pitch-axis step puts its evidence on the magnetometer's x axis alone until the field has
+    turned (the window without x stays near 0 while the others pass 27 at 1280 s), so the
+    single-axis rule holds the detection back by hundreds of seconds: the cost of the rule."""
     pfc = ProcessFaultConfig(start_s=600.0, **extra)
     cfg = FilterConfig(process_fault=pfc)
     sc = short_scenario(2500.0, [_gyro_step(1200.0, 60.0)])
@@ -51,6 +72,7 @@ def test_statistics_detector_and_bump_match_a_numpy_reference(variant, extra):
     )
     iso = ReferenceFaultIsolation(pfc, sc.dt_s, on=variant == "raukf_pf")
     fired = bumps = 0
+    first = None
     worst = {"z": 0.0, "r": 0.0, "P": 0.0}
     for k in range(sc.n_steps):
         rec = bf.run(traj, 1, record=True).rec[0, 0]
@@ -66,10 +88,21 @@ def test_statistics_detector_and_bump_match_a_numpy_reference(variant, extra):
         np.testing.assert_allclose(rec[K.REC_PF_BUMP], o["bump"], rtol=1e-6, atol=1e-15)
         d = np.sqrt(np.abs(np.diag(ref.P)))
         worst["P"] = max(worst["P"], np.max(np.abs(bf.P[0] - ref.P) / np.outer(d, d)))
+        if pfc.single_axis_level > 0:
+            for j in range(3):
+                for a in range(3):
+                    m, g = _single_axis_sums(bf.pf_state[0], j, a)
+                    scale_m, scale_g = max(1.0, np.abs(iso.Ma[j, a]).max()), max(1.0, np.abs(iso.ga[j, a]).max())
+                    worst["sa"] = max(worst.get("sa", 0.0), np.abs(m - iso.Ma[j, a]).max() / scale_m, np.abs(g - iso.ga[j, a]).max() / scale_g)
         fired += o["fired"]
         bumps += o["bump"] > 0
+        first = first if first is not None or not o["fired"] else k + 1
+    assert all(v < 1e-6 for v in worst.values()), worst
     assert fired >= 1 and bumps == (fired if variant == "raukf_pf" else 0)
-    assert worst["z"] < 1e-6 and worst["r"] < 1e-6 and worst["P"] < 1e-6, worst
+    if not extra:
+        assert first == FIRST_DETECTION_S
+    if extra is SINGLE_AXIS:
+        assert worst["sa"] < 1e-6 and first > FIRST_DETECTION_S + 300
 
 
 def test_the_response_off_leaves_the_filter_bit_identical():
@@ -197,3 +230,27 @@ def test_a_fast_gyro_step_under_strong_r_scaling_waits_out_the_suspect_lockout()
     assert lock_500 == lock_shipped and lock_500 + 490.0 <= first_500 <= lock_500 + 510.0
     first_off, lock_off = run(min_rise_s=0.0)
     assert first_off < 100.0 and first_off < lock_off
+
+
+def test_the_single_axis_rule_keeps_a_stuck_axis_quiet_and_finds_a_pitch_step_later():
+    """Short runs, detector from 600 s, seeds 5-8. A magnetometer x axis stuck from 1200 s for
+    400 s: the shipped detector takes it for a gyro-bias step in every run (by 1700 s), the
+    single-axis rule (level 0.25) in none. A 60 deg/h pitch-axis step at 1200 s: the shipped detector finds it
+    before 1600 s in three runs; the rule still finds it, but only after 1800 s: its price."""
+    seeds = [5, 6, 7, 8]
+
+    def first_detections(fault, **extra):
+        sc = short_scenario(2500.0, [fault])
+        traj = generate_batch([sc] * len(seeds), seeds)
+        bf = BatchFilter(len(seeds), FilterConfig(process_fault=ProcessFaultConfig(start_s=600.0, **extra)), sc.dt_s)
+        bf.reset(slice(None), traj.q_BI_est0, "raukf_pf")
+        rec = bf.run(traj, sc.n_steps, record=True).rec
+        return [[int(k) + 1 for k in np.nonzero(rec[i, 1200:, K.REC_PF_FIRED])[0] + 1200] for i in range(len(seeds))]
+
+    stuck = FaultConfig(kind="mag_stuck", axis="x", t_start_s=1200.0, duration_s=400.0, size=0.0)
+    assert all(d and d[0] < 1700 for d in first_detections(stuck))
+    assert not any(first_detections(stuck, single_axis_level=0.25))
+    shipped = first_detections(_gyro_step(1200.0, 60.0))
+    rule = first_detections(_gyro_step(1200.0, 60.0), single_axis_level=0.25)
+    assert sum(bool(d) and d[0] < 1600 for d in shipped) == 3
+    assert any(rule) and all(d[0] > 1800 for d in rule if d)
