@@ -56,6 +56,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/jump_guard.py": ["--quick"],
         "benchmarks/rollout_veto.py": ["--quick"],
         "benchmarks/onset_detections.py": ["--quick"],
+        "benchmarks/perf_single_axis.py": ["--quick"],
     }
     if cmd in scripts:
         return scripts[cmd]

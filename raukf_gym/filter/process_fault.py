@@ -187,8 +187,7 @@ TM_H = 12  # 6: h of the attitude model (3), then of the measurement-bias model 
 TM_B = 18  # 3: predicted body field b = y_hat - b_m_hat [nT] (the GLR's H = [b x])
 TM_W = 21  # 3: estimated body rate w_meas - beta_hat [rad/s] (the GLR's propagation)
 TM_K = 24  # 27: the update's gain K (9, 3) row-major (the GLR's update; zero on a dropped sample)
-TM_SA = 51  # 15: per magnetometer axis a, u_a = H^T S^-1 e_a (3), (S^-1 e)_a / (S^-1)_aa and 1 / (S^-1)_aa
-N_TERMS = 66
+N_TERMS = 51
 
 
 def pf_reset_state(state: np.ndarray) -> None:
@@ -244,17 +243,6 @@ def pf_measurement_terms(b0, b1, b2, Sinv, e, terms):
     terms[TM_J + 3] = a11 * b2 - a21 * b1  # (0, 1)
     terms[TM_J + 4] = a12 * b2 - a22 * b1  # (0, 2)
     terms[TM_J + 5] = a22 * b0 - a02 * b2  # (1, 2)
-    # single-axis isolation: without axis a the inverse covariance is W - w_a w_a^T / W_aa (w_a its
-    # column a; the Schur complement), so the score loses u_a (S^-1 e)_a / W_aa and the information
-    # u_a u_a^T / W_aa, with u_a = H^T w_a = w_a x b
-    for a in range(3):
-        w0, w1, w2 = Sinv[0, a], Sinv[1, a], Sinv[2, a]
-        k = TM_SA + 5 * a
-        terms[k] = w1 * b2 - w2 * b1
-        terms[k + 1] = w2 * b0 - w0 * b2
-        terms[k + 2] = w0 * b1 - w1 * b0
-        terms[k + 3] = (se0 if a == 0 else (se1 if a == 1 else se2)) / Sinv[a, a]
-        terms[k + 4] = 1.0 / Sinv[a, a]
 
 
 @njit(cache=True, inline="always")
@@ -465,26 +453,48 @@ def _perpendicular_windows(ps, pc, terms, dx, scale, out):
             ps[im + i] = lam2 * ps[im + i] + terms[TM_J + i]
             ps[im1 + i] = lam * ps[im1 + i] + terms[TM_J + i]
             ps[imb + i] = lam2 * ps[imb + i] + terms[TM_J + 6 + i]
-        if pc[PC_SA_LEVEL] > 0.0:
-            for a in range(3):
-                k, isg, ism = TM_SA + 5 * a, PS_SA_G + 9 * j + 3 * a, PS_SA_M + 18 * j + 6 * a
-                u0, u1, u2, c, d = terms[k], terms[k + 1], terms[k + 2], terms[k + 3], terms[k + 4]
-                ps[isg] = lam * ps[isg] + u0 * c
-                ps[isg + 1] = lam * ps[isg + 1] + u1 * c
-                ps[isg + 2] = lam * ps[isg + 2] + u2 * c
-                ps[ism] = lam2 * ps[ism] + u0 * u0 * d
-                ps[ism + 1] = lam2 * ps[ism + 1] + u1 * u1 * d
-                ps[ism + 2] = lam2 * ps[ism + 2] + u2 * u2 * d
-                ps[ism + 3] = lam2 * ps[ism + 3] + u0 * u1 * d
-                ps[ism + 4] = lam2 * ps[ism + 4] + u0 * u2 * d
-                ps[ism + 5] = lam2 * ps[ism + 5] + u1 * u2 * d
         z = _quad_form_inv(ps, im, ig, pc[PC_EPS]) * scale
         ps[PS_Z + j] = z
         out[PO_Z + j] = z
         if j >= pc[PC_FIRST_DETECT] and z > zmax:
             zmax = z
             jmax = j
+    if pc[PC_SA_LEVEL] > 0.0:
+        _single_axis_windows(ps, pc, terms)
     return zmax, jmax
+
+
+@njit(cache=True, inline="always")
+def _single_axis_windows(ps, pc, terms):
+    """Add one step to what each magnetometer axis contributes to every window (the rule on only).
+    Without axis a the inverse covariance is W - w_a w_a^T / W_aa (W = S^-1, w_a its column a; the
+    Schur complement), so the score loses u_a (S^-1 e)_a / W_aa and the information u_a u_a^T / W_aa,
+    u_a = H^T w_a = w_a x b. W (packed), S^-1 e and b are the step's terms already."""
+    b0, b1, b2 = terms[TM_B], terms[TM_B + 1], terms[TM_B + 2]
+    wxx, wyy, wzz, wxy, wxz, wyz = terms[TM_J + 6], terms[TM_J + 7], terms[TM_J + 8], terms[TM_J + 9], terms[TM_J + 10], terms[TM_J + 11]
+    for a in range(3):
+        if a == 0:
+            w0, w1, w2, waa = wxx, wxy, wxz, wxx
+        elif a == 1:
+            w0, w1, w2, waa = wxy, wyy, wyz, wyy
+        else:
+            w0, w1, w2, waa = wxz, wyz, wzz, wzz
+        u0, u1, u2 = w1 * b2 - w2 * b1, w2 * b0 - w0 * b2, w0 * b1 - w1 * b0
+        c = terms[TM_H + 3 + a] / waa
+        d = 1.0 / waa
+        for j in range(N_HORIZONS):
+            lam = pc[PC_LAMBDA + j]
+            lam2 = lam * lam
+            isg, ism = PS_SA_G + 9 * j + 3 * a, PS_SA_M + 18 * j + 6 * a
+            ps[isg] = lam * ps[isg] + u0 * c
+            ps[isg + 1] = lam * ps[isg + 1] + u1 * c
+            ps[isg + 2] = lam * ps[isg + 2] + u2 * c
+            ps[ism] = lam2 * ps[ism] + u0 * u0 * d
+            ps[ism + 1] = lam2 * ps[ism + 1] + u1 * u1 * d
+            ps[ism + 2] = lam2 * ps[ism + 2] + u2 * u2 * d
+            ps[ism + 3] = lam2 * ps[ism + 3] + u0 * u1 * d
+            ps[ism + 4] = lam2 * ps[ism + 4] + u0 * u2 * d
+            ps[ism + 5] = lam2 * ps[ism + 5] + u1 * u2 * d
 
 
 @njit(cache=True, inline="always")
