@@ -10,6 +10,7 @@ import argparse
 import csv
 import json
 import os
+import sys
 from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
@@ -41,6 +42,12 @@ def scenario_episodes(suite_path: str, scenario: str, n_seeds: int):
 
     suite = load_suite(suite_path)
     return suite, next(s for s in suite.scenarios if s.name == scenario), suite.scenario_seeds(scenario, n_seeds)
+
+
+def fail(message: str) -> None:
+    """One line on stderr and exit status 2 (bad input; nothing written)."""
+    print(message, file=sys.stderr)
+    raise SystemExit(2)
 
 
 def constant_values(path: str) -> dict[str, float]:

@@ -50,7 +50,7 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from benchmarks.campaign_args import constant_values  # noqa: E402
+from benchmarks.campaign_args import constant_values, fail  # noqa: E402
 from benchmarks.jump_guard import CONSTANT, SEED_SETS, suite_for  # noqa: E402
 
 RUN_SET = os.path.join(REPO, "results", "runs", "ars_rmse_wide_gyro")
@@ -77,11 +77,6 @@ GYRO_LOOK_S = 2000.0  # [s] a gyro fault's detection is looked for this long aft
 POLICIES = [("constant", None, False), ("guard", None, False)] + [
     (f"learned s{s}", s, False) for s in TRAIN_SEEDS
 ] + [(f"learned s{s}, detector held", s, True) for s in TRAIN_SEEDS]  # fmt: skip
-
-
-def fail(message: str) -> None:
-    print(message, file=sys.stderr)
-    raise SystemExit(2)
 
 
 class HeldEntries:
@@ -134,11 +129,11 @@ def with_process_fault(env_cfg, overrides: dict):
 
 def run_job(base_seed: int, extra: bool, scenario: str, policy: tuple, n_seeds: int, overrides: dict | None = None) -> dict:
     """One policy on one scenario's first ``n_seeds`` seeds: per episode the RMSE, the fault-window
-    maximum and whether the detector fired within ``ONSET_S`` of the fault's start. ``overrides``:
+    maximum, the detector's first detection within ``GYRO_LOOK_S`` of the fault's start and whether
+    it came within ``ONSET_S`` (an onset detection). ``overrides``:
     ``filter.process_fault`` fields the run's filter changes (a learned run keeps the action
     mapping it was trained with; only its filter's detector differs)."""
-    from raukf_gym.envs.config import draw_scenario
-    from raukf_gym.evaluation import run_episodes, run_metrics, scenario_env_config
+    from raukf_gym.evaluation import run_episodes, run_metrics, scenario_draw, scenario_env_config
     from raukf_gym.filter import kernel as K
 
     label, train_seed, held = policy
@@ -147,13 +142,7 @@ def run_job(base_seed: int, extra: bool, scenario: str, policy: tuple, n_seeds: 
     p, env_cfg = make_policy(label, train_seed, held, scenario_env_config(suite, sc))
     env_cfg = with_process_fault(env_cfg, overrides or {})
     seeds = suite.scenario_seeds(scenario, n_seeds)
-    faults = sc.faults  # a scenario's fixed faults replace the drawn ones (raukf_gym.evaluation.run_scenario)
-
-    def scenario_fn(rng, options):
-        drawn = draw_scenario(env_cfg, rng)
-        return dataclasses.replace(drawn, faults=faults) if faults else drawn
-
-    core, recs = run_episodes(env_cfg, p, seeds, scenario_fn)
+    core, recs = run_episodes(env_cfg, p, seeds, scenario_draw(env_cfg, sc.faults))
     rows = run_metrics(sc, core, recs)
     dt = core.cfg.scenario.dt_s
     fire_s, lock_s = [], []
@@ -163,7 +152,7 @@ def run_job(base_seed: int, extra: bool, scenario: str, policy: tuple, n_seeds: 
             lock_s.append(None)
             continue
         k0 = int(round(scen.faults[0].t_start_s / dt))
-        fired = np.nonzero(rec[k0 : k0 + int(round(ONSET_S / dt)), K.REC_PF_FIRED] > 0)[0]
+        fired = np.nonzero(rec[k0 : k0 + int(round(GYRO_LOOK_S / dt)), K.REC_PF_FIRED] > 0)[0]
         locked = np.nonzero(rec[k0 : k0 + int(round(LOCK_LOOK_S / dt)), K.REC_PF_LOCKED] > 0)[0]
         fire_s.append(float(fired[0] * dt) if fired.size else None)
         lock_s.append(float(locked[0] * dt) if locked.size else None)
@@ -173,7 +162,7 @@ def run_job(base_seed: int, extra: bool, scenario: str, policy: tuple, n_seeds: 
         "seeds": [int(s) for s in seeds],
         "rmse": [r["attitude_rmse_deg"] for r in rows],
         "fw_max": [r["fault_window_max_deg"] for r in rows],
-        "onset": [f is not None for f in fire_s],
+        "onset": [f is not None and f < ONSET_S for f in fire_s],
         "fire_s": fire_s,
         "lock_s": lock_s,
         "kinds": [r["fault_kind"] for r in rows],
@@ -182,37 +171,18 @@ def run_job(base_seed: int, extra: bool, scenario: str, policy: tuple, n_seeds: 
 
 def isolation_job(base_seed: int, scenario: str, setting: str, n_seeds: int) -> dict:
     """The best constant in the filter with ``ISOLATION[setting]`` on one scenario of seed set C
-    or D: mean RMSE and fault-window maximum, onset detections (magnetometer faults), the
-    detection delay of every gyro fault (``GYRO_LOOK_S`` when none)."""
-    from raukf_gym.envs.config import draw_scenario
-    from raukf_gym.evaluation import policy_from_spec, run_episodes, run_metrics, scenario_env_config
-    from raukf_gym.filter import kernel as K
-
-    suite = suite_for(base_seed, True)
-    sc = next(s for s in suite.scenarios if s.name == scenario)
-    env0 = scenario_env_config(suite, sc)
-    env_cfg = with_process_fault(env0, ISOLATION[setting])
-    p = policy_from_spec(f"best_constant:{CONSTANT}", env_cfg)
-    core, recs = run_episodes(env_cfg, p, suite.scenario_seeds(scenario, n_seeds), lambda rng, options: draw_scenario(env_cfg, rng))
-    rows = run_metrics(sc, core, recs)
-    dt = core.cfg.scenario.dt_s
-    onset, delay_s = 0, []
-    for rec, scen in zip(recs, core.scenarios):
-        k0 = int(round(scen.faults[0].t_start_s / dt))
-        fired = np.nonzero(rec[k0 : k0 + int(round(GYRO_LOOK_S / dt)), K.REC_PF_FIRED] > 0)[0]
-        first_s = fired[0] * dt if fired.size else GYRO_LOOK_S
-        if scen.faults[0].kind.startswith("gyro"):
-            delay_s.append(first_s)
-        else:
-            onset += int(first_s < ONSET_S)
+    or D (:func:`run_job`): mean RMSE and fault-window maximum, onset detections (magnetometer
+    faults), the detection delay of every gyro fault (``GYRO_LOOK_S`` when none)."""
+    r = run_job(base_seed, True, scenario, ("constant", None, False), n_seeds, ISOLATION[setting])
+    gyro = [k.startswith("gyro") for k in r["kinds"]]
     return {
         "setting": setting,
         "scenario": scenario,
         "base": base_seed,
-        "rmse": float(np.mean([r["attitude_rmse_deg"] for r in rows])),
-        "fw_max": float(np.mean([r["fault_window_max_deg"] for r in rows])),
-        "onset": onset,
-        "delay_s": delay_s,
+        "rmse": float(np.mean(r["rmse"])),
+        "fw_max": float(np.mean(r["fw_max"])),
+        "onset": sum(o for o, g in zip(r["onset"], gyro) if not g),
+        "delay_s": [GYRO_LOOK_S if f is None else f for f, g in zip(r["fire_s"], gyro) if g],
     }
 
 
@@ -293,8 +263,8 @@ def section(res: list[dict], scenario: str, labels: list[str]) -> tuple[list[str
         r = by[lab]
         hits = [
             f"{s} ({k}, +{fs:.0f} s, lockout {'none' if ls is None else f'+{ls:.0f} s'}) {f:.2f}, {cf:.2f}"
-            for s, k, fs, ls, f, cf in zip(r["seeds"], r["kinds"], r["fire_s"], r["lock_s"], r["fw_max"], c["fw_max"])
-            if fs is not None
+            for s, k, fs, ls, f, cf, o in zip(r["seeds"], r["kinds"], r["fire_s"], r["lock_s"], r["fw_max"], c["fw_max"], r["onset"])
+            if o
         ]
         lines.append(f"| {lab} | {sum(r['onset'])}/{n} | {'; '.join(hits) or '-'} | {ratios(r, c, np.ones(n, bool))} | {ratios(r, c, keep) if keep.any() else '-'} |")
     summary = [str(n), str(int(any_onset.sum())), str(sum(c["onset"]))]

@@ -49,7 +49,7 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from benchmarks.campaign_args import constant_values, ratio_rows  # noqa: E402
+from benchmarks.campaign_args import constant_values, fail, ratio_rows  # noqa: E402
 
 TRAIN_ENV = os.path.join(REPO, "configs", "scenarios", "train_rmse_gain_cost_2_wide_gyro.yaml")
 CONSTANT = os.path.join(REPO, "results", "tuning", "best_constant.json")
@@ -62,12 +62,6 @@ CANDIDATE_JUMP = float(np.log10(2.0))  # nis_mean - nis_mean_slow at or above th
 WINDOW = 10  # decisions the threshold stays off (1000 s at 100 s a decision)
 GUARD = 6.3
 TREE_KWARGS = {"max_depth": 2, "n_trees": 100, "learning_rate": 0.05, "min_samples_leaf": 20}
-
-
-def fail(message: str) -> None:
-    """One line on stderr and exit status 2 (bad input; nothing written)."""
-    print(message, file=sys.stderr)
-    raise SystemExit(2)
 
 
 def chunk_seed(chunk: int, i: int) -> int:

@@ -765,6 +765,17 @@ def scenario_job(suite: SuiteConfig, scenario: str, spec: str, label: str, seeds
     return rows
 
 
+def scenario_draw(env_cfg: EnvConfig, faults: Sequence[FaultConfig] = ()):
+    """The ``scenario_fn`` of :func:`run_episodes` for a suite scenario: each seed's draw from
+    ``env_cfg``'s distribution, its faults replaced by the scenario's fixed ``faults`` if it has any."""
+
+    def scenario_fn(rng, options):
+        s = draw_scenario(env_cfg, rng)
+        return dataclasses.replace(s, faults=tuple(faults)) if faults else s
+
+    return scenario_fn
+
+
 def run_scenario(suite: SuiteConfig, sc: SuiteScenario, make_policy, label: str, seeds: Sequence[int], base: EnvConfig | None = None) -> list[dict]:
     """One scenario for one policy (``make_policy(env_cfg)``) on ``seeds``: a metrics row per seed.
     ``base``: the env config the scenario modifies (default the suite's); a learned policy runs
@@ -773,14 +784,8 @@ def run_scenario(suite: SuiteConfig, sc: SuiteScenario, make_policy, label: str,
     policy = make_policy(env_cfg)
     if hasattr(policy, "adapt_env"):
         env_cfg = policy.adapt_env(env_cfg)
-    faults = sc.faults
-
-    def scenario_fn(rng, options):
-        s = draw_scenario(env_cfg, rng)
-        return dataclasses.replace(s, faults=faults) if faults else s
-
     t0 = time.perf_counter()
-    core, recs = run_episodes(env_cfg, policy, seeds, scenario_fn)
+    core, recs = run_episodes(env_cfg, policy, seeds, scenario_draw(env_cfg, sc.faults))
     rows = run_metrics(sc, core, recs)
     el = time.perf_counter() - t0
     return [{"scenario": sc.name, "policy": label, "seed": int(s), **r, "job_s": el} for s, r in zip(seeds, rows)]
