@@ -16,7 +16,9 @@ healthy, :class:`raukf_gym.evaluation.RecoverPolicy`; ``,recover_latched_nis=R``
 the field magnitude healthy on every interval since the filter was last below the trigger;
 ``,nis_jump=J`` after either, alone or with one of those, sets the threshold to the top of its
 range for 1000 s once the interval mean NIS has been at least J times its own slow mean on two
-intervals with the field magnitude healthy, :class:`raukf_gym.evaluation.JumpGuardPolicy`). ``model:DIR`` of a multi-seed training (``raukf-gym train --seeds``) is one
+intervals with the field magnitude healthy, :class:`raukf_gym.evaluation.JumpGuardPolicy`;
+``,nis_jump_locked=J`` instead the same guard whose trigger also needs the process-fault
+detector's measurement-fault lockout on in that interval). ``model:DIR`` of a multi-seed training (``raukf-gym train --seeds``) is one
 policy with a run per training seed. Every spec is checked, and every model loaded, before any
 episode runs. Writes ``--out`` (default ``runs/evaluate__<time>``): ``runs.csv`` (one row per
 scenario, policy run and seed), ``summary.md`` / ``summary.json`` (mean, 95 % CI, paired
@@ -80,8 +82,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--suite", default="configs/scenarios/test.yaml", metavar="FILE", help="scenario suite (format: configs/README.md; default: %(default)s)")
     p.add_argument("--policies", nargs="+", default=DEFAULT_POLICIES, metavar="SPEC", help="policies to compare on paired seeds (default: %(default)s); forms: "
                    "paper, ukf, q_only, r_only, oracle, process_fault, random, constant:gamma=G,chi2_threshold=T, "
-                   "best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J], "
-                   "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J] "
+                   "best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J], "
+                   "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J] "
                    "(a multi-seed training directory: one policy, a run per seed)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=None, help="paired seeds per scenario (default: the suite's)")
     p.add_argument("--out", default=None, metavar="DIR", help="output directory, relative to the working directory (default: a new runs/evaluate__<time>)")

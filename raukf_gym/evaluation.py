@@ -27,7 +27,7 @@ import numpy as np
 
 from raukf_gym.atomic import write_csv_atomic, write_json_atomic, write_text_atomic
 from raukf_gym.envs.config import ACTION_NAMES, OFF_AT_ZERO_NAMES, EnvConfig, ScenarioDistribution, draw_scenario, env_config_from
-from raukf_gym.envs.layout import ELAPSED_CAP_S, ELAPSED_SCALE_S, N_OBS, O_ELAPSED, O_NIS_MEAN, O_NIS_SLOW, O_R_MEAN, O_R_RMS
+from raukf_gym.envs.layout import ELAPSED_CAP_S, ELAPSED_SCALE_S, N_OBS, O_ELAPSED, O_NIS_MEAN, O_NIS_SLOW, O_PF_LOCKED, O_R_MEAN, O_R_RMS
 from raukf_gym.envs.lost_reset import latch_faulty
 from raukf_gym.metrics import LOST_BOUND_DEG, LOST_ERROR_DEG
 from raukf_gym.paths import resolve_input
@@ -339,7 +339,15 @@ class JumpGuardPolicy(_GuardedPolicy):
     (``benchmarks/jump_guard.py``). Written ``,nis_jump=J`` after a ``model:`` spec (alone or with
     ``,fallback_nis=F``: the fallback acts first, the guard on top) or after ``best_constant``. The
     state (consecutive count, decisions left) is kept per row of the batch, advances once per
-    :meth:`predict` (one call a decision) and is cleared at ``episode_start``."""
+    :meth:`predict` (one call a decision) and is cleared at ``episode_start``.
+
+    ``need_lockout=True`` (``,nis_jump_locked=J``): a trigger also needs the process-fault
+    detector's measurement-fault lockout on during the interval (entry ``pf_locked`` > 0). The
+    guard stands in for the detector where the detector has taken the NIS rise for a measurement
+    fault and locked itself out; where the detector is free it answers a step itself, and the
+    guard on top of its answer lost on trained-size steps, and a stuck axis that the detector took
+    for a process fault got through the magnitude gate (development seeds,
+    ``benchmarks/jump_guard.py``)."""
 
     option = "nis_jump"
     _value = 1.0
@@ -348,14 +356,17 @@ class JumpGuardPolicy(_GuardedPolicy):
     CONFIRM = 2  # consecutive intervals with the jump and a healthy field magnitude
     WINDOW_S = 1000.0  # [s] the threshold stays at the top this long after the last trigger
 
-    def __init__(self, inner, nis_ratio: float, action_names: Sequence[str], decision_interval_s: float, startup_hold_s: float):
+    def __init__(self, inner, nis_ratio: float, action_names: Sequence[str], decision_interval_s: float, startup_hold_s: float, need_lockout: bool = False):
+        self.option = "nis_jump_locked" if need_lockout else "nis_jump"
         if "chi2_threshold" not in action_names:
-            raise ConfigError("nis_jump needs a policy that sets chi2_threshold; this one does not")
+            raise ConfigError(f"{self.option} needs a policy that sets chi2_threshold; this one does not")
         if startup_hold_s > ELAPSED_CAP_S:
             raise ConfigError(
-                f"nis_jump reads the end of the start-up hold from the elapsed-time entry, which saturates at {ELAPSED_CAP_S:g} s; startup_hold_s = {startup_hold_s:g}"
+                f"{self.option} reads the end of the start-up hold from the elapsed-time entry, which saturates at {ELAPSED_CAP_S:g} s; "
+                f"startup_hold_s = {startup_hold_s:g}"
             )
         super().__init__(inner, nis_ratio)
+        self.need_lockout = bool(need_lockout)
         self._cols = [list(action_names).index("chi2_threshold")]
         self._window = int(math.ceil(self.WINDOW_S / decision_interval_s - 1e-9))
         # the elapsed-time entry at the end of the hold, less half a decision interval (float32 observations)
@@ -378,7 +389,10 @@ class JumpGuardPolicy(_GuardedPolicy):
         jump = obs[:, O_NIS_MEAN] - obs[:, O_NIS_SLOW] >= self._threshold
         healthy = field_magnitude_healthy(obs, self.MEAN_GATE, self.RMS_GATE)
         self._run = np.where(jump & healthy, self._run + 1, 0)
-        trigger = self._confirm(obs, (self._run >= self.CONFIRM) & (obs[:, O_ELAPSED] >= self._elapsed_on), new)
+        candidate = (self._run >= self.CONFIRM) & (obs[:, O_ELAPSED] >= self._elapsed_on)
+        if self.need_lockout:
+            candidate &= obs[:, O_PF_LOCKED] > 0.0
+        trigger = self._confirm(obs, candidate, new)
         self._left = np.where(trigger, self._window, np.where(healthy, self._left, 0))
         on = self._left > 0
         self._left = np.maximum(self._left - 1, 0)
@@ -403,8 +417,18 @@ class VetoedJumpGuardPolicy(JumpGuardPolicy):
 
     VETO_BELOW = 0.5  # the trigger stands where the classifier's probability is above this
 
-    def __init__(self, inner, nis_ratio: float, action_names: Sequence[str], decision_interval_s: float, startup_hold_s: float, veto_trees, label: str = "veto"):
-        super().__init__(inner, nis_ratio, action_names, decision_interval_s, startup_hold_s)
+    def __init__(
+        self,
+        inner,
+        nis_ratio: float,
+        action_names: Sequence[str],
+        decision_interval_s: float,
+        startup_hold_s: float,
+        veto_trees,
+        label: str = "veto",
+        need_lockout: bool = False,
+    ):
+        super().__init__(inner, nis_ratio, action_names, decision_interval_s, startup_hold_s, need_lockout=need_lockout)
         if veto_trees.n_features != 2 * N_OBS:
             raise ConfigError(f"the veto classifier takes {veto_trees.n_features} features; this observation gives 2 x {N_OBS}")
         self.veto_trees = veto_trees
@@ -433,8 +457,15 @@ class VetoedJumpGuardPolicy(JumpGuardPolicy):
 #: options after a ``model:`` spec's run directory (``model:RUN_DIR[@best],fallback_nis=R``) or
 #: after ``best_constant[:FILE]`` (the recovery options and nis_jump): (low, high], low excluded; one at a
 #: time, except that nis_jump may join one of the others
-MODEL_OPTIONS = {"fallback_nis": (1.0, 1e6), "recover_nis": (1.0, 1e6), "recover_latched_nis": (1.0, 1e6), "nis_jump": (1.0, 1e6)}
-CONSTANT_OPTIONS = ("recover_nis", "recover_latched_nis", "nis_jump")
+MODEL_OPTIONS = {
+    "fallback_nis": (1.0, 1e6),
+    "recover_nis": (1.0, 1e6),
+    "recover_latched_nis": (1.0, 1e6),
+    "nis_jump": (1.0, 1e6),
+    "nis_jump_locked": (1.0, 1e6),
+}
+CONSTANT_OPTIONS = ("recover_nis", "recover_latched_nis", "nis_jump", "nis_jump_locked")
+JUMP_GUARD_OPTIONS = ("nis_jump", "nis_jump_locked")
 
 
 def _allowed_options(names: Sequence[str]) -> str:
@@ -460,9 +491,9 @@ def _parse_options(spec: str, parts: Sequence[str], names: Sequence[str]) -> dic
         if not (lo < x <= hi):
             raise ConfigError(f"policy {spec!r}: {k} = {v.strip()} is out of range: allowed {lo:g} < {k} <= {hi:g}")
         options[k] = x
-    alternatives = [k for k in options if k != "nis_jump"]
-    if len(alternatives) > 1:
-        raise ConfigError(f"policy {spec!r}: {' and '.join(alternatives)} are alternatives; give one")
+    for group in ([k for k in options if k not in JUMP_GUARD_OPTIONS], [k for k in options if k in JUMP_GUARD_OPTIONS]):
+        if len(group) > 1:
+            raise ConfigError(f"policy {spec!r}: {' and '.join(group)} are alternatives; give one")
     return options
 
 
@@ -482,7 +513,7 @@ def _split_options(body: str) -> tuple[str, list[str]]:
 
 
 def split_model_spec(spec: str) -> tuple[str, str, dict[str, float]]:
-    """``model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J]`` -> (run directory, ``""`` or
+    """``model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J]`` -> (run directory, ``""`` or
     ``"best"``, options). The directory is returned as written and may hold commas; a malformed
     spec raises a one-line ConfigError."""
     head, opts = _split_options(spec.split(":", 1)[1])
@@ -496,7 +527,7 @@ def split_model_spec(spec: str) -> tuple[str, str, dict[str, float]]:
 
 
 def split_constant_spec(spec: str) -> tuple[str, dict[str, float]]:
-    """``best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J]`` -> (the file or ``""``, options).
+    """``best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J]`` -> (the file or ``""``, options).
     The file may hold commas."""
     head, opts = _split_options(spec)
     name, _, path = head.partition(":")
@@ -546,8 +577,8 @@ def run_dirs_of(path: str) -> list[str]:
 POLICY_SPECS = (
     "paper, ukf, q_only, r_only, oracle, process_fault, random, "
     "constant:gamma=G,chi2_threshold=T[,mu=M,pf_threshold=Z,pf_cap_deg_h=C,pf_refractory_s=S,q_max_ratio=R], "
-    "best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J], "
-    "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J]"
+    "best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J], "
+    "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J]"
 )
 
 
@@ -587,18 +618,19 @@ def _recover(spec: str, policy, options: dict[str, float], action_names: Sequenc
 
 def _jump_guard(spec: str, policy, options: dict[str, float], action_names: Sequence[str], env_cfg: EnvConfig):
     """``policy`` inside a :class:`JumpGuardPolicy` if ``options`` asks for one, else ``policy``."""
-    if "nis_jump" not in options:
+    option = next((k for k in JUMP_GUARD_OPTIONS if k in options), None)
+    if option is None:
         return policy
     try:
-        return JumpGuardPolicy(policy, options["nis_jump"], action_names, env_cfg.decision_interval_s, env_cfg.startup_hold_s)
+        return JumpGuardPolicy(policy, options[option], action_names, env_cfg.decision_interval_s, env_cfg.startup_hold_s, need_lockout=option == "nis_jump_locked")
     except ConfigError as exc:
         raise ConfigError(f"policy {spec!r}: {exc}") from None
 
 
 def policy_from_spec(spec: str, env_cfg: EnvConfig):
     """``paper | ukf | q_only | r_only | oracle | random | constant:gamma=G,chi2_threshold=T
-    | best_constant[:PATH][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J]
-    | model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J]``
+    | best_constant[:PATH][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J]
+    | model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J]``
     (``@best``: the run's held-out-selected model; the options: :class:`FallbackPolicy`, :class:`RecoverPolicy`,
     :class:`JumpGuardPolicy`).
 

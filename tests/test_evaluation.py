@@ -377,6 +377,50 @@ def test_jump_guard_takes_the_threshold_off_after_two_gated_jumps_by_hand():
         JumpGuardPolicy(_Halves(), 10.0, ("gamma", "chi2_threshold"), 100.0, 20000.0)
 
 
+def test_locked_jump_guard_needs_the_detectors_lockout_on_the_trigger_interval_by_hand():
+    """``nis_jump_locked=10``: the guard of the test above (hold 500 s, window 10 decisions) whose
+    trigger also needs ``pf_locked`` > 0 on the interval where the second gated jump lands. All rows
+    jump on intervals 5-7. Row 0: the lockout on interval 6: on from 6 through 15. Row 1: no
+    lockout: never on. Row 2: the lockout on interval 5 only (before the second jump) and on 7:
+    not at 6, on from 7 through 16 (the run of jumps still counts). The plain guard
+    (``need_lockout`` off) on row 1 with a lockout at 6 ignores it: triggered at 6 and again at 7,
+    on 6 through 16."""
+    from raukf_gym.envs.layout import N_OBS, O_ELAPSED, O_NIS_MEAN, O_NIS_SLOW, O_PF_LOCKED
+    from raukf_gym.evaluation import JumpGuardPolicy
+    from raukf_gym.validation import ConfigError
+
+    class _Halves(_Ones):
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return np.full(np.shape(observation)[:-1] + (3,), 0.5, np.float32), None
+
+    names = ("gamma", "chi2_threshold", "q_max_ratio")
+    locked = JumpGuardPolicy(_Halves(), 10.0, names, decision_interval_s=100.0, startup_hold_s=500.0, need_lockout=True)
+    plain = JumpGuardPolicy(_Halves(), 10.0, names, decision_interval_s=100.0, startup_hold_s=500.0)
+    on_locked, on_plain = [], []
+    for k in range(18):
+        obs = np.zeros((3, N_OBS), np.float32)
+        obs[:, O_ELAPSED] = _elapsed_entry(100.0 * k)
+        obs[:, O_NIS_SLOW] = 0.3
+        if k in (5, 6, 7):
+            obs[:, O_NIS_MEAN] = 1.5
+        if k == 6:
+            obs[0, O_PF_LOCKED] = 0.4
+        if k in (5, 7):
+            obs[2, O_PF_LOCKED] = 1.0
+        start = np.full(3, k == 0)
+        on_locked.append((locked.predict(obs, episode_start=start)[0][:, 1] == 1.0).tolist())
+        obs[1, O_PF_LOCKED] = 0.4 if k == 6 else 0.0
+        on_plain.append((plain.predict(obs, episode_start=start)[0][:, 1] == 1.0).tolist())
+    rows, plain_rows = np.array(on_locked).T, np.array(on_plain).T
+    assert rows[0].tolist() == [False] * 6 + [True] * 10 + [False] * 2
+    assert not rows[1].any()
+    assert rows[2].tolist() == [False] * 7 + [True] * 10 + [False]
+    assert plain_rows[1].tolist() == [False] * 6 + [True] * 11 + [False]  # the third jump re-triggers the plain guard
+    assert locked.name == "ones,nis_jump_locked=10" and plain.name == "ones,nis_jump=10"
+    with pytest.raises(ConfigError, match="nis_jump_locked needs a policy that sets chi2_threshold"):
+        JumpGuardPolicy(_Halves(), 10.0, ("gamma", "q_max_ratio"), 100.0, 4000.0, need_lockout=True)
+
+
 def _hand_trees(n_features: int, nodes: list[tuple[int, float, int, int, float]], baseline: float = 0.0):
     """A one-tree classifier by hand: nodes (feature, threshold, left, right, leaf value); a node whose left is -1 is a leaf."""
     from raukf_gym.trees import BoostedTrees, Tree
@@ -436,7 +480,10 @@ def test_jump_guard_spec_options():
     assert split_constant_spec("best_constant,nis_jump=6.3") == ("", {"nis_jump": 6.3})
     assert split_constant_spec("best_constant,recover_nis=10,nis_jump=6") == ("", {"recover_nis": 10.0, "nis_jump": 6.0})
     assert policy_labels(["best_constant", "best_constant,nis_jump=6.3"])["best_constant,nis_jump=6.3"] == "best_constant,nis_jump=6.3"
+    assert split_model_spec("model:runs/a,fallback_nis=10,nis_jump_locked=6.3") == ("runs/a", "", {"fallback_nis": 10.0, "nis_jump_locked": 6.3})
+    assert split_constant_spec("best_constant,nis_jump_locked=6.3") == ("", {"nis_jump_locked": 6.3})
     for bad, words in [("model:runs/a,fallback_nis=10,recover_nis=10,nis_jump=6", "fallback_nis and recover_nis are alternatives"),
+                       ("best_constant,nis_jump=6.3,nis_jump_locked=6.3", "nis_jump and nis_jump_locked are alternatives"),
                        ("model:runs/a,nis_jump=1", "out of range"), ("best_constant,nis_jump=x", "not a number")]:  # fmt: skip
         with pytest.raises(ConfigError, match=words):
             split_model_spec(bad) if bad.startswith("model:") else split_constant_spec(bad)
@@ -446,7 +493,8 @@ def test_jump_guard_on_the_best_constant_answers_a_large_gyro_bias_step(tmp_path
     """``best_constant,nis_jump=J``: with J so large that no jump reaches it, the same episodes as
     ``best_constant``; a 300 deg/h gyro-bias step after the start-up hold leaves the constant far
     off (43-51 deg), and the guard (J = 6.3) takes the threshold off while the NIS climbs and
-    brings both episodes to under 5 deg (measured when this test was written)."""
+    brings both episodes to under 5 deg (measured when this test was written); the guard that
+    needs the detector's lockout (``nis_jump_locked``) does the same on these two."""
     from raukf_gym.cli import main as cli_main
 
     step = {"kind": "gyro_bias_step", "axis": "y", "t_start_s": 4100.0, "duration_s": 1900.0, "size": 300.0}
@@ -454,13 +502,15 @@ def test_jump_guard_on_the_best_constant_answers_a_large_gyro_bias_step(tmp_path
              "scenarios": [{"name": "step", "duration_s": 6000.0, "randomize": None, "faults": [step]}]}  # fmt: skip
     (tmp_path / "suite.yaml").write_text(yaml.safe_dump(suite))
     out = tmp_path / "eval"
-    specs = ["best_constant", "best_constant,nis_jump=1e6", "best_constant,nis_jump=6.3"]
+    specs = ["best_constant", "best_constant,nis_jump=1e6", "best_constant,nis_jump=6.3", "best_constant,nis_jump_locked=6.3"]
     assert cli_main(["evaluate", "--suite", str(tmp_path / "suite.yaml"), "--policies", *specs, "--out", str(out), "--workers", "1", "--quiet"]) == 0
     by = {}
     for r in csv.DictReader(open(out / "runs.csv")):
         by.setdefault(r["policy"], []).append(float(r["attitude_rmse_deg"]))
     assert by["best_constant,nis_jump=1e6"] == by["best_constant"]
     assert min(by["best_constant"]) > 30.0 and max(by["best_constant,nis_jump=6.3"]) < 6.0, by  # 43.2, 50.8 -> 4.6, 4.3 deg
+    # the detector takes this step for a measurement fault and locks itself out: the locked guard triggers as the plain one does
+    assert by["best_constant,nis_jump_locked=6.3"] == by["best_constant,nis_jump=6.3"]
 
 
 def test_recovery_on_the_best_constant_is_the_constant_until_the_filter_is_lost(tmp_path, tiny_env_config):
