@@ -19,8 +19,9 @@ for 1000 s after the interval mean NIS has been at least J times its own slow me
 consecutive intervals with ``|mag_residual_mean|`` below the gate on each, after the start-up
 hold; it drops on an interval whose field magnitude is not healthy. The shipped guard is J = 6.3,
 C = 2, gate 0.5; the last variant (``,nis_jump_locked=6.3``, the eighteenth pass) also needs the
-process-fault detector's measurement-fault lockout on during the trigger interval. Cells: the mean RMSE / the constant's, then the mean fault-window maximum / the
-constant's where the scenario has a fault, then the share of decisions with the guard on. No
+process-fault detector's measurement-fault lockout on during the trigger interval. Cells: the
+mean RMSE / the constant's, then the mean fault-window maximum / the constant's where the
+scenario has a fault, then the share of decisions with the guard on. No
 suite's seeds: the fourteenth pass of issue 11 decided on the validation suite and on the third
 holdout with the shipped guard (results/README.md).
 """
@@ -88,7 +89,8 @@ INNER_VARIANTS = ("J 6.3, 2 intervals, gate 0.5 (shipped)", "J 6.3, 2 intervals,
 def inner_runs(inner: str) -> list[tuple[int | None, str]]:
     """(training seed, spec) of every run of ``inner`` (``model:RUN_SET[,option=value]``); a
     ConfigError naming it when it is not a run set or already carries a guard."""
-    from raukf_gym.evaluation import JUMP_GUARD_OPTIONS, expand_specs, policy_from_spec, split_model_spec
+    from raukf_gym.evaluation import JUMP_GUARD_OPTIONS, expand_specs, policy_from_spec, scenario_env_config, split_model_spec
+    from raukf_gym.paths import resolve_input
     from raukf_gym.validation import ConfigError
 
     if not inner.startswith("model:"):
@@ -96,16 +98,12 @@ def inner_runs(inner: str) -> list[tuple[int | None, str]]:
     path, _, options = split_model_spec(inner)
     if any(k in options for k in JUMP_GUARD_OPTIONS):
         raise ConfigError(f"--inner {inner!r}: the guards are this script's variants; give the run set without {', '.join(JUMP_GUARD_OPTIONS)}")
-    from raukf_gym.paths import resolve_input
-
     if not os.path.isdir(resolve_input(path)):
         raise ConfigError(f"--inner {inner!r}: {path}: no such run directory")
     runs = expand_specs([inner])
     if len(runs) < 2:
         raise ConfigError(f"--inner {inner!r}: {path} is not a multi-seed training (raukf-gym train --seeds)")
     suite = suite_for(SEED_SETS[0][2], False)
-    from raukf_gym.evaluation import scenario_env_config
-
     env_cfg = scenario_env_config(suite, suite.scenarios[0])
     for r in runs:
         policy_from_spec(r.spec, env_cfg)  # fails here, before any episode runs, on a run this env cannot take

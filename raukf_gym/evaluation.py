@@ -455,8 +455,8 @@ class VetoedJumpGuardPolicy(JumpGuardPolicy):
 
 
 #: options after a ``model:`` spec's run directory (``model:RUN_DIR[@best],fallback_nis=R``) or
-#: after ``best_constant[:FILE]`` (the recovery options and nis_jump): (low, high], low excluded; one at a
-#: time, except that nis_jump may join one of the others
+#: after ``best_constant[:FILE]`` (the recovery options and the guards): (low, high], low excluded; one at a
+#: time, except that one guard (nis_jump or nis_jump_locked) may join one of the others
 MODEL_OPTIONS = {
     "fallback_nis": (1.0, 1e6),
     "recover_nis": (1.0, 1e6),
