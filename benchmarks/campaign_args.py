@@ -2,7 +2,8 @@
 ``detection_triggered.py``, ``rise_time.py``, ``hindsight_bound.py``): the command line (workers,
 seeds per scenario at most the campaign's, the output file, a smoke mode for the tests), one
 scenario's episodes, the best constant's values, the check that those episodes are the
-campaign's own, and the rows of a table of rules against the constant."""
+campaign's own, the rows of a table of rules against the constant, and the runs of an
+``--inner`` run set (``jump_guard.py``, ``rollout_veto.py``)."""
 
 from __future__ import annotations
 
@@ -48,6 +49,26 @@ def fail(message: str) -> None:
     """One line on stderr and exit status 2 (bad input; nothing written)."""
     print(message, file=sys.stderr)
     raise SystemExit(2)
+
+
+def run_set_specs(inner: str) -> dict[int | None, str]:
+    """Training seed -> that run's spec (``model:RUN_DIR`` and ``inner``'s options as written) of
+    the training runs of ``inner`` (``model:RUN_SET[,option=value]``, a script's ``--inner``), in
+    training-seed order; a ConfigError naming it when it is no such directory or holds no run."""
+    from raukf_gym.evaluation import _run_seed, run_dirs_of, split_model_spec
+    from raukf_gym.paths import resolve_input
+    from raukf_gym.validation import ConfigError
+
+    if not inner.startswith("model:"):
+        raise ConfigError(f"--inner {inner!r}: allowed model:RUN_SET[,option=value] (a multi-seed training)")
+    path, _, _ = split_model_spec(inner)
+    if not os.path.isdir(resolve_input(path)):
+        raise ConfigError(f"--inner {inner!r}: {path}: no such run directory")
+    runs = run_dirs_of(resolve_input(path))
+    if not runs:
+        raise ConfigError(f"--inner {inner!r}: {path} holds no training run (no config.yaml)")
+    suffix = inner[6 + len(path) :]  # @best and the options, as written
+    return {_run_seed(r): f"model:{r}{suffix}" for r in runs}
 
 
 def constant_values(path: str) -> dict[str, float]:

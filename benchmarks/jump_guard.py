@@ -41,7 +41,7 @@ sys.path.insert(0, REPO)
 
 import numpy as np  # noqa: E402
 
-from benchmarks.campaign_args import constant_values, fail, ratio_rows  # noqa: E402
+from benchmarks.campaign_args import constant_values, fail, ratio_rows, run_set_specs  # noqa: E402
 
 SUITE = os.path.join(REPO, "configs", "scenarios", "validation.yaml")
 CONSTANT = os.path.join(REPO, "results", "tuning", "best_constant.json")
@@ -89,25 +89,20 @@ INNER_VARIANTS = ("J 6.3, 2 intervals, gate 0.5 (shipped)", "J 6.3, 2 intervals,
 def inner_runs(inner: str) -> list[tuple[int | None, str]]:
     """(training seed, spec) of every run of ``inner`` (``model:RUN_SET[,option=value]``); a
     ConfigError naming it when it is not a run set or already carries a guard."""
-    from raukf_gym.evaluation import JUMP_GUARD_OPTIONS, expand_specs, policy_from_spec, scenario_env_config, split_model_spec
-    from raukf_gym.paths import resolve_input
+    from raukf_gym.evaluation import JUMP_GUARD_OPTIONS, policy_from_spec, scenario_env_config, split_model_spec
     from raukf_gym.validation import ConfigError
 
-    if not inner.startswith("model:"):
-        raise ConfigError(f"--inner {inner!r}: allowed model:RUN_SET[,option=value] (a multi-seed training)")
+    runs = run_set_specs(inner)
     path, _, options = split_model_spec(inner)
     if any(k in options for k in JUMP_GUARD_OPTIONS):
         raise ConfigError(f"--inner {inner!r}: the guards are this script's variants; give the run set without {', '.join(JUMP_GUARD_OPTIONS)}")
-    if not os.path.isdir(resolve_input(path)):
-        raise ConfigError(f"--inner {inner!r}: {path}: no such run directory")
-    runs = expand_specs([inner])
     if len(runs) < 2:
         raise ConfigError(f"--inner {inner!r}: {path} is not a multi-seed training (raukf-gym train --seeds)")
     suite = suite_for(SEED_SETS[0][2], False)
     env_cfg = scenario_env_config(suite, suite.scenarios[0])
-    for r in runs:
-        policy_from_spec(r.spec, env_cfg)  # fails here, before any episode runs, on a run this env cannot take
-    return [(r.train_seed, r.spec) for r in runs]
+    for spec in runs.values():
+        policy_from_spec(spec, env_cfg)  # fails here, before any episode runs, on a run this env cannot take
+    return list(runs.items())
 
 
 def run_variant(label: str, scenario: str, n_seeds: int, base_seed: int, extra: bool, inner: str | None = None) -> dict:

@@ -49,7 +49,7 @@ import numpy as np
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from benchmarks.campaign_args import constant_values, fail, ratio_rows  # noqa: E402
+from benchmarks.campaign_args import constant_values, fail, ratio_rows, run_set_specs  # noqa: E402
 
 TRAIN_ENV = os.path.join(REPO, "configs", "scenarios", "train_rmse_gain_cost_2_wide_gyro.yaml")
 CONSTANT = os.path.join(REPO, "results", "tuning", "best_constant.json")
@@ -266,8 +266,7 @@ def policy_runs(veto_dir: str, quick: bool, inner: str | None = None) -> list[En
     """The constant, the guard on it, and the vetoed guard of every training seed (``learned``) on
     the constant or, with ``inner`` (``model:RUN_SET[,option=...]``, a multi-seed training), on
     that run set's run of the same training seed, beside the same runs under the plain guard."""
-    from raukf_gym.evaluation import _run_seed, run_dirs_of, split_model_spec
-    from raukf_gym.paths import resolve_input
+    from raukf_gym.evaluation import split_model_spec
     from raukf_gym.validation import ConfigError
 
     seeds = TRAIN_SEEDS[:1] if quick else TRAIN_SEEDS
@@ -277,19 +276,14 @@ def policy_runs(veto_dir: str, quick: bool, inner: str | None = None) -> list[En
         load_veto(veto_path(veto_dir, s))  # a missing or broken classifier stops here, before any episode
     if inner is None:
         return out + [Entry("learned", const, "veto", veto_path(veto_dir, s), s) for s in seeds]
-    if not inner.startswith("model:"):
-        raise ConfigError(f"--inner {inner!r}: allowed model:RUN_SET[,option=value] (a multi-seed training)")
-    path, which, _ = split_model_spec(inner)
-    suffix = inner[6 + len(path) :]
-    runs = {_run_seed(r): r for r in run_dirs_of(resolve_input(path))}
-    if not runs:
-        raise ConfigError(f"--inner {inner!r}: {path} holds no training run (no config.yaml)")
+    runs = run_set_specs(inner)
     missing = [s for s in seeds if s not in runs]
     if missing:
         raise ConfigError(f"--inner {inner!r}: no run of training seed {missing} (it has {sorted(k for k in runs if k is not None)})")
-    name = os.path.basename(os.path.normpath(path)) + suffix
-    return out + [Entry(f"learned:{name},nis_jump={GUARD}", f"model:{runs[s]}{suffix}", "plain", None, s) for s in seeds] + [
-        Entry(f"learned:{name},nis_jump={GUARD},veto", f"model:{runs[s]}{suffix}", "veto", veto_path(veto_dir, s), s) for s in seeds
+    path = split_model_spec(inner)[0]
+    name = os.path.basename(os.path.normpath(path)) + inner[6 + len(path) :]
+    return out + [Entry(f"learned:{name},nis_jump={GUARD}", runs[s], "plain", None, s) for s in seeds] + [
+        Entry(f"learned:{name},nis_jump={GUARD},veto", runs[s], "veto", veto_path(veto_dir, s), s) for s in seeds
     ]
 
 
