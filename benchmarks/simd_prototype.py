@@ -367,8 +367,10 @@ def time_case(B: int, n_steps: int, repeats: int = 3) -> tuple[float, float]:
     return best_p, best_k
 
 
-def vector_instructions() -> dict:
-    """Packed-double instructions on zmm and ymm registers, and scalar ones, in the compiled stages."""
+def _count_instructions() -> dict:
+    """Packed-double instructions on zmm and ymm registers, and scalar ones, in the stages this
+    process compiled (none where they came from numba's cache: a cached function has no machine
+    code to inspect)."""
     import re
 
     count = {"zmm": 0, "ymm": 0, "scalar": 0}
@@ -378,6 +380,24 @@ def vector_instructions() -> dict:
             count["ymm"] += len(re.findall(r"\bv\w+pd\s[^\n]*%ymm", asm))
             count["scalar"] += len(re.findall(r"\bv\w+sd\s", asm))
     return count
+
+
+def vector_instructions() -> dict:
+    """:func:`_count_instructions` of the compiled stages; where this process loaded them from
+    numba's cache, counted in a child process that compiles them afresh into an empty cache folder
+    (a rerun on a warm cache would otherwise report no instructions at all)."""
+    count = _count_instructions()
+    if sum(count.values()) > 0:
+        return count
+    import json
+    import subprocess
+    import tempfile
+
+    code = "import json, benchmarks.simd_prototype as s; s.check(2, 5); print(json.dumps(s._count_instructions()))"
+    with tempfile.TemporaryDirectory() as cache_dir:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir, "PYTHONPATH": REPO + os.pathsep + os.environ.get("PYTHONPATH", "")}
+        out = subprocess.run([sys.executable, "-c", code], env=env, cwd=REPO, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
@@ -392,9 +412,10 @@ def main() -> None:
         raise SystemExit(f"error: the prototype differs from the shipped kernel by {diff:.3g} (relative); nothing written")
     cases = [(8, 300)] if args.quick else [(1, 4000), (8, 4000), (64, 2000), (256, 1000), (1024, 500)]
     rows = [(B, *time_case(B, n)) for B, n in cases]
+    wide = vector_instructions()
     lines = [
         f"Command: `python benchmarks/simd_prototype.py` on {time.strftime('%Y-%m-%d', time.gmtime())}, {platform.machine()}, "
-        f"{os.cpu_count()} cores, one thread, wall time per filter step ({time.perf_counter() - t_start:.0f} s in all). "
+        f"{os.cpu_count()} cores, one thread, wall time per filter step ({time.perf_counter() - t_start:.0f} s in all, the instruction count included). "
         "The prototype is the plain UKF step (the `ukf` variant) with the batch axis innermost; the shipped kernel runs "
         "the same variant on the same trajectories. Both numbers of a row come from the same process, interleaved.",
         "",
@@ -405,7 +426,6 @@ def main() -> None:
         "|---|---|---|---|",
     ]
     lines += [f"| {B} | {p:.3f} | {k:.3f} | {k / p:.2f}x |" for B, p, k in rows]
-    wide = vector_instructions()
     speed = {B: k / p for B, p, k in rows}
     lines += [
         "",
