@@ -34,7 +34,6 @@ from raukf_gym.quaternion import GRP_A, GRP_F  # noqa: E402
 N, NP = 9, 19  # states, sigma points
 
 
-
 @njit(cache=True, inline="always")
 def _qmul(q1, q2, q3, q4, p1, p2, p3, p4):
     """``q (x) p`` on scalars (raukf_gym.quaternion.quat_mult)."""

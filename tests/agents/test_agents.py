@@ -124,6 +124,16 @@ def tiny_suite(tmp_path, tiny_env_config):
     return str(p)
 
 
+def _candidates():
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), "..", "..", "benchmarks", "candidates.py")
+    spec = importlib.util.spec_from_file_location("candidates", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def test_evaluation_of_a_tiny_suite_writes_all_its_files(tmp_path, tiny_suite, trained_run):
     out = tmp_path / "eval"
     best = tmp_path / "best.json"
@@ -149,6 +159,19 @@ def test_evaluation_of_a_tiny_suite_writes_all_its_files(tmp_path, tiny_suite, t
     assert summary["across_seeds"]["policies"]["learned"]["n_runs"] == 1
     md = (out / "summary.md").read_text()
     assert "Ratio to the oracle UKF" in md and "| nominal |" in md
+    # benchmarks/candidates.py reads this targets table back: the same verdicts and ratio
+    (row,) = _candidates().parse_summary(str(out / "summary.md"))
+    verdicts = {t["target"].split(" (")[0]: t["passed"] for t in summary["targets"]}
+    assert len(verdicts) == 4
+    assert {k: row[k] == "PASS" for k in ("paper", "constant", "per_scenario", "fw_paper")} == {
+        "paper": verdicts["suite mean RMSE, IQM over training runs, <= 0.6 x paper"],
+        "constant": verdicts["suite mean RMSE, IQM over training runs, <= 0.85 x best_constant"],
+        "per_scenario": verdicts["no scenario more than 5 % worse than best_constant"],
+        "fw_paper": verdicts["never worse than paper on the fault-window maximum"],
+    }
+    iqm = {p: v["suite_rmse_iqm"] for p, v in summary["across_seeds"]["policies"].items()}
+    assert row["ratio"] == pytest.approx(iqm["learned"] / iqm["best_constant"], abs=5e-4)
+    assert row["runs"] == 1 and row["policy"] == str(trained_run) and row["seeds"] == "" and row["role"] == "other"
 
 
 def test_workers_give_the_same_rows_as_serial(tmp_path, tiny_suite):

@@ -1,0 +1,156 @@
+"""Every learned candidate that a campaign scored against issue 11's targets, in one table.
+
+    python benchmarks/candidates.py      # -> results/candidates.md
+
+Reads the ``## Targets`` table of every ``results/*/summary.md`` (the campaigns on RAUKF-v2 with
+independent draws per scenario; ``results/evaluation_history/`` holds older env versions and is
+left out) and writes one row per learned policy: the suite and its seeds, the suite mean against
+the best constant with its paired p, the worst scenario against the best constant, and which of
+the four targets passed. Nothing is recomputed: each cell is the campaign's own ``summary.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import re
+import sys
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+#: the four targets of a summary's ``## Targets`` table, by the start of their text
+TARGETS = {
+    "paper": "suite mean RMSE, IQM over training runs, <= 0.6 x paper",
+    "constant": "suite mean RMSE, IQM over training runs, <= 0.85 x best_constant",
+    "per_scenario": "no scenario more than 5 % worse than best_constant",
+    "fw_paper": "never worse than paper on the fault-window maximum",
+}
+_MADE = re.compile(r"Made by `([^`]*)`.*?\((\d{4}-\d{2}-\d{2})\)")
+_RATIO = re.compile(r"ratio ([\d.]+) \(CI of the IQM ([\d.e+-]+)-([\d.e+-]+)\), Wilcoxon p = ([\d.e+-]+) over (\d+) paired episodes, (\d+) training run")
+_WORST = re.compile(r"worst: (\S+) (RMSE|fault-window max) ratio ([\d.]+)")
+_ABOVE = re.compile(r"(\d+) of (\d+) scenarios above")
+
+
+def _option(command: str, flag: str) -> str | None:
+    m = re.search(rf"{flag} (\S+)", command)
+    return m.group(1) if m else None
+
+
+def seed_role(suite_file: str) -> str:
+    """What a suite's seeds may decide (results/README.md): the selection seeds of ``validation*``,
+    a holdout of ``validation_holdout*``, or the test suite."""
+    if suite_file.startswith("validation_holdout"):
+        return "holdout"
+    if suite_file.startswith("validation"):
+        return "selection"
+    return "test" if suite_file.startswith("test") else "other"
+
+
+def parse_summary(path: str) -> list[dict]:
+    """One dict per learned policy of ``path``'s targets table (empty without one)."""
+    text = open(path, encoding="utf-8").read()
+    if "## Targets" not in text:
+        return []
+    made = _MADE.search(text)
+    command, date = (made.group(1), made.group(2)) if made else ("", "")
+    models = re.findall(r"(model:\S+)", command)
+    rows: dict[str, dict] = {}
+    block = text.split("## Targets", 1)[1].split("\n## ", 1)[0]
+    for line in block.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 4 or cells[2] not in ("PASS", "FAIL"):
+            continue
+        label, target, verdict, measured = cells
+        key = next((k for k, t in TARGETS.items() if target.startswith(t)), None)
+        if key is None:
+            continue
+        row = rows.setdefault(label, {"label": label})
+        row[key] = verdict
+        if key == "constant" and (m := _RATIO.search(measured)):
+            row |= {"ratio": float(m.group(1)), "p": m.group(4), "episodes": int(m.group(5)), "runs": int(m.group(6))}
+        if key == "per_scenario" and (m := _WORST.search(measured)):
+            row |= {"worst": f"{m.group(1)} ({'RMSE' if m.group(2) == 'RMSE' else 'fw max'}) {m.group(3)}"}
+            if a := _ABOVE.search(measured):
+                row["above"] = f"{a.group(1)} of {a.group(2)}"
+    script = re.match(r"python (benchmarks/\S+\.py)", command)
+    out = []
+    for label, row in rows.items():
+        if label.startswith("learned:"):
+            spec = label.partition(":")[2]
+        elif len(models) == 1:
+            spec = models[0].partition(":")[2]
+        else:
+            spec = f"{label} of {script.group(1)}" if script else label
+        spec = spec.removeprefix("results/runs/")
+        out.append(
+            row
+            | {
+                "campaign": os.path.basename(os.path.dirname(path)),
+                "date": date,
+                "suite": (suite := os.path.basename(_option(command, "--suite") or "test.yaml")),
+                "role": seed_role(suite),
+                "seeds": _option(command, "--seeds") or "",
+                "policy": spec,
+            }
+        )
+    return out
+
+
+def table(rows: list[dict]) -> list[str]:
+    head = [
+        "| campaign | made | suite, seeds per scenario | seeds | learned policy | runs | suite mean x best constant (paired p) "
+        "| worst scenario x best constant | scenarios above 1.05 | targets passed |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    body = []
+    for r in sorted(rows, key=lambda r: (r["date"], r["campaign"], r["policy"])):
+        passed = [k for k in TARGETS if r.get(k) == "PASS"]
+        verdict = "**all four**" if len(passed) == len(TARGETS) else f"{len(passed)} of {len(TARGETS)}"
+        body.append(
+            f"| `{r['campaign']}` | {r['date']} | `{r['suite']}`, {r['seeds']} | {r['role']} | `{r['policy']}` | {r.get('runs', '')} | "
+            f"{r['ratio']:.3f} (p = {r['p']}) | {r.get('worst', '')} | {r.get('above', '')} | {verdict} |"
+            if "ratio" in r
+            else f"| `{r['campaign']}` | {r['date']} | `{r['suite']}`, {r['seeds']} | {r['role']} | `{r['policy']}` | | | | | {verdict} |"
+        )
+    return head + body
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--results", default=os.path.join(REPO, "results"), help="the folder whose */summary.md are read")
+    ap.add_argument("--out", default=os.path.join(REPO, "results", "candidates.md"))
+    args = ap.parse_args()
+    from raukf_gym.atomic import write_text_atomic
+
+    if not os.path.isdir(args.results):
+        ap.exit(2, f"error: --results {args.results}: no such folder\n")
+    if os.path.isdir(args.out):
+        ap.exit(2, f"error: --out {args.out}: a folder; give a file\n")
+    rows = [r for path in sorted(glob.glob(os.path.join(args.results, "*", "summary.md"))) for r in parse_summary(path)]
+    if not rows:
+        ap.exit(2, f"error: --results {args.results}: no summary.md with a targets table in its folders\n")
+    n_all = sum(all(r.get(k) == "PASS" for k in TARGETS) for r in rows)
+    lines = [
+        "# Every learned candidate scored against issue 11's targets",
+        "",
+        f"Made by `python benchmarks/candidates.py` on {time.strftime('%Y-%m-%d')} from the `## Targets` table of every `results/*/summary.md` ({len(rows)} "
+        f"learned policies in {len({r['campaign'] for r in rows})} campaigns; {n_all} pass all four targets on the seeds of their "
+        "campaign). Nothing is recomputed: each cell is its campaign's summary. Targets: the suite mean (IQM over training runs) at "
+        "most 0.6 x paper and 0.85 x the best constant, each with paired p < 0.01; no scenario more than 5 % worse than the best "
+        "constant (RMSE and fault-window maximum); never worse than paper on the fault-window maximum. Which suite may decide what is "
+        "in `results/README.md`: `validation.yaml` (the selection seeds) chose and rejected candidates, the holdouts "
+        "(`validation_holdout*.yaml`) decided between candidates on seeds selection never scored, and `test.yaml` "
+        "(`evaluation/`) was run once on the final policies. A candidate that passes on the seeds that chose it and fails on the "
+        "next ones is the pattern of this table.",
+        "",
+        *table(rows),
+    ]
+    write_text_atomic(args.out, "\n".join(lines) + "\n")
+    print(f"wrote {args.out} ({len(rows)} learned policies)")
+
+
+if __name__ == "__main__":
+    main()
