@@ -36,9 +36,14 @@ from sb3_contrib import ARS
 class PairedARS(ARS):
     """sb3-contrib's ARS with every candidate of an update on the same ``n_envs / (2 n_delta)`` episodes."""
 
-    def __init__(self, *args, obs_warmup: bool = False, **kwargs):
+    def __init__(self, *args, obs_warmup: bool = False, guard_nis_jump: float | None = None, **kwargs):
         self._stop_requested = False
         self.obs_warmup = obs_warmup  # before the first update, one rollout of action 0 fills VecNormalize's statistics
+        # the NIS-jump guard (raukf_gym.evaluation.JumpGuardPolicy, ``,nis_jump=J``) on every candidate's actions
+        # during the rollouts, so that the search prices its settings with the guard that evaluation puts on top
+        self.guard_nis_jump = None if guard_nis_jump is None else float(guard_nis_jump)
+        if self.guard_nis_jump is not None and not self.guard_nis_jump > 1.0:
+            raise ValueError(f"guard_nis_jump = {guard_nis_jump!r}: allowed a jump ratio > 1 (the shipped guard: 6.3)")
         super().__init__(*args, **kwargs)
 
     def _setup_model(self) -> None:
@@ -77,12 +82,27 @@ class PairedARS(ARS):
         self.ep_info_buffer = [{"r": float(r), "l": int(n)} for r, n in zip(returns, lengths, strict=True)]
         return th.as_tensor(returns.reshape(pop, e).mean(axis=1), dtype=th.float32, device=self.device)
 
+    def _guard(self):
+        """A fresh :class:`~raukf_gym.evaluation.JumpGuardPolicy` for this env (None without ``guard_nis_jump``):
+        only its :meth:`mask` is used, on the raw observations."""
+        if self.guard_nis_jump is None:
+            return None
+        from raukf_gym.evaluation import JumpGuardPolicy
+
+        cfg = self.env.unwrapped.venv.cfg
+        return JumpGuardPolicy(_NoPolicy(), self.guard_nis_jump, cfg.action.learned(), cfg.decision_interval_s, cfg.startup_hold_s)
+
+    def _raw_obs(self, obs: np.ndarray) -> np.ndarray:
+        return self._vec_normalize_env.get_original_obs() if self._vec_normalize_env is not None else obs
+
     def _rollout(self, candidate_weights: th.Tensor, callback) -> tuple[np.ndarray, np.ndarray]:
         """Every candidate on this update's episodes: (return, length) of each slot's first episode."""
         env, e, pop = self.env, self.episodes_per_candidate, self.pop_size
         seeds = self.episode_seeds(self._n_updates)
         env.unwrapped._seeds = [seeds[i % e] for i in range(self.n_envs)]  # slot i: group i // e, episode i % e
         obs = env.reset()
+        guard = self._guard()
+        starts = np.ones(self.n_envs, dtype=bool)
         policy = copy.deepcopy(self.policy)
         returns = np.zeros(self.n_envs)
         lengths = np.zeros(self.n_envs, dtype=np.int64)
@@ -94,7 +114,10 @@ class PairedARS(ARS):
                 group = slice(c * e, (c + 1) * e)
                 policy.load_from_vector(candidate_weights[c].cpu())
                 actions[group], _ = policy.predict(obs[group], deterministic=True)
+            if guard is not None:
+                actions[np.ix_(guard.mask(self._raw_obs(obs), starts), guard._cols)] = guard._value
             obs, rewards, dones, _ = env.step(actions)
+            starts = dones
             returns += np.where(running, rewards, 0.0)
             lengths += running
             running &= ~dones  # a slot's first episode ends it; the autoreset episode is not scored
@@ -117,3 +140,13 @@ class PairedARS(ARS):
                 self.dump_logs()
         callback.on_training_end()
         return self
+
+
+class _NoPolicy:
+    """The inner policy of the rollouts' guard: the guard's mask is read, never its predict."""
+
+    variant = "raukf"
+    name = "ars"
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        raise NotImplementedError("the rollouts read the guard's mask only")

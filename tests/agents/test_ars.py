@@ -119,3 +119,39 @@ def test_ars_needs_n_envs_a_multiple_of_its_candidates(tmp_path, capsys, tiny_en
     err = capsys.readouterr().err
     assert err.startswith("error: n_envs = ") and err.count("\n") == 1 and "multiple of 2 n_delta" in err, err
     assert not out.exists()
+
+
+def test_the_guard_in_the_rollouts_tops_the_threshold_on_the_rows_it_masks_and_reads_raw_observations(tiny_env_config, monkeypatch):
+    """``guard_nis_jump=J``: every candidate's actions pass through the NIS-jump guard's mask on
+    the raw (not normalised) observations, and a masked row's chi2_threshold goes to +1 (the top
+    of its range); the other entries and rows keep the candidate's action. With J so large that
+    no jump reaches it, the returns are those of the search without the guard."""
+    from raukf_gym.envs.config import env_config_from
+    from raukf_gym.evaluation import JumpGuardPolicy
+
+    col = env_config_from(tiny_env_config).action.learned().index("chi2_threshold")
+    w = th.as_tensor(np.random.default_rng(2).normal(scale=0.3, size=_ars(tiny_env_config).n_params), dtype=th.float32)
+    plain = _ars(tiny_env_config).evaluate_candidates(th.stack([w, -w, w, -w]), _Steps())
+    never = _ars(tiny_env_config, guard_nis_jump=1e6).evaluate_candidates(th.stack([w, -w, w, -w]), _Steps())
+    np.testing.assert_array_equal(never.numpy(), plain.numpy())
+
+    model = _ars(tiny_env_config, guard_nis_jump=6.3)
+    seen, sent = [], []
+
+    def mask(self, observation, episode_start=None):
+        raw = model._vec_normalize_env.get_original_obs()
+        assert observation is raw or np.array_equal(observation, raw)
+        seen.append(np.array(observation))
+        on = np.zeros(len(observation), bool)
+        on[len(seen) % 2] = True  # slot 1 on odd calls, slot 0 on even ones
+        return on
+
+    monkeypatch.setattr(JumpGuardPolicy, "mask", mask)
+    step_async = model.env.step_async
+    monkeypatch.setattr(model.env, "step_async", lambda actions: (sent.append(np.array(actions)), step_async(actions))[1])
+    model.evaluate_candidates(th.zeros(4, model.n_params), _Steps())
+    assert len(sent) == len(seen) == 10  # one mask a decision, 10 decisions an episode
+    for k, a in enumerate(sent, start=1):
+        slot = k % 2
+        assert a[slot, col] == 1.0 and np.count_nonzero(a) == 1, a  # action 0 everywhere else
+    assert not np.allclose(seen[0], model._vec_normalize_env.normalize_obs(seen[0]))  # raw, not normalised
