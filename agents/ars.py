@@ -17,6 +17,12 @@ against action 0) is already paired with the reference filter on the same episod
 leaves only the directions' effects in the differences. Episode seeds are
 ``1e9 + 1e7 * seed + E * update + j``: above every suite's seeds, distinct per training seed.
 
+``guard_nis_jump=J`` puts the NIS-jump guard of evaluation's ``,nis_jump=J``
+(:class:`raukf_gym.evaluation.JumpGuardPolicy`, on the raw observations) on every candidate's
+actions during the rollouts, so that the search prices its settings under the guard that a
+campaign puts on top; the validation during training and ``raukf-gym select`` score the models
+without it.
+
 One update costs ``n_envs`` episodes (the first twice with ``obs_warmup``); ``num_timesteps``
 counts env steps (decisions) of all slots.
 The callback runs every env step (checkpoints, validation, the time budget: a ``False`` from it

@@ -155,3 +155,13 @@ def test_the_guard_in_the_rollouts_tops_the_threshold_on_the_rows_it_masks_and_r
         slot = k % 2
         assert a[slot, col] == 1.0 and np.count_nonzero(a) == 1, a  # action 0 everywhere else
     assert not np.allclose(seen[0], model._vec_normalize_env.normalize_obs(seen[0]))  # raw, not normalised
+
+
+@pytest.mark.parametrize("guard", [1.0, -3])
+def test_a_guard_ratio_of_one_or_less_is_one_line_and_writes_nothing(tmp_path, capsys, tiny_env_config, guard):
+    out = tmp_path / "run"
+    argv = ["algo=ars", "n_envs=4", f"algo_kwargs={{n_delta: 1, guard_nis_jump: {guard}}}", f"env_config={tiny_env_config}"]
+    assert cli_main(["train", *as_set(argv), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: algo_kwargs = ") and err.count("\n") == 1 and "guard_nis_jump" in err and "> 1" in err, err
+    assert not out.exists()
