@@ -90,7 +90,7 @@ class PairedARS(ARS):
 
     def _guard(self):
         """A fresh :class:`~raukf_gym.evaluation.JumpGuardPolicy` for this env (None without ``guard_nis_jump``):
-        only its :meth:`mask` is used, on the raw observations."""
+        only its :meth:`~raukf_gym.evaluation.JumpGuardPolicy.guard` is used, on the raw observations."""
         if self.guard_nis_jump is None:
             return None
         from raukf_gym.evaluation import JumpGuardPolicy
@@ -121,7 +121,7 @@ class PairedARS(ARS):
                 policy.load_from_vector(candidate_weights[c].cpu())
                 actions[group], _ = policy.predict(obs[group], deterministic=True)
             if guard is not None:
-                actions[np.ix_(guard.mask(self._raw_obs(obs), starts), guard._cols)] = guard._value
+                guard.guard(actions, self._raw_obs(obs), starts)
             obs, rewards, dones, _ = env.step(actions)
             starts = dones
             returns += np.where(running, rewards, 0.0)
@@ -149,10 +149,10 @@ class PairedARS(ARS):
 
 
 class _NoPolicy:
-    """The inner policy of the rollouts' guard: the guard's mask is read, never its predict."""
+    """The inner policy of the rollouts' guard: its ``guard`` is called, never its ``predict``."""
 
     variant = "raukf"
     name = "ars"
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        raise NotImplementedError("the rollouts read the guard's mask only")
+        raise NotImplementedError("the rollouts call the guard's guard() only")

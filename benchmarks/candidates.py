@@ -123,15 +123,16 @@ def main() -> None:
     ap.add_argument("--results", default=os.path.join(REPO, "results"), help="the folder whose */summary.md are read")
     ap.add_argument("--out", default=os.path.join(REPO, "results", "candidates.md"))
     args = ap.parse_args()
+    from benchmarks.campaign_args import fail
     from raukf_gym.atomic import write_text_atomic
 
     if not os.path.isdir(args.results):
-        ap.exit(2, f"error: --results {args.results}: no such folder\n")
+        fail(f"error: --results {args.results}: no such folder")
     if os.path.isdir(args.out):
-        ap.exit(2, f"error: --out {args.out}: a folder; give a file\n")
+        fail(f"error: --out {args.out}: a folder; give a file")
     rows = [r for path in sorted(glob.glob(os.path.join(args.results, "*", "summary.md"))) for r in parse_summary(path)]
     if not rows:
-        ap.exit(2, f"error: --results {args.results}: no summary.md with a targets table in its folders\n")
+        fail(f"error: --results {args.results}: no summary.md with a targets table in its folders")
     n_all = sum(all(r.get(k) == "PASS" for k in TARGETS) for r in rows)
     lines = [
         "# Every learned candidate scored against issue 11's targets",

@@ -236,12 +236,17 @@ class _GuardedPolicy:
     def mask(self, observation, episode_start=None) -> np.ndarray:
         raise NotImplementedError
 
+    def guard(self, rows: np.ndarray, observation, episode_start=None) -> np.ndarray:
+        """``rows`` (a 2-D batch of actions, changed in place and returned) with ``_cols`` at
+        ``_value`` on the rows :meth:`mask` selects for ``observation``; one call a decision."""
+        cols = self._cols if self._cols is not None else list(range(rows.shape[1]))
+        rows[np.ix_(self.mask(observation, episode_start), cols)] = self._value
+        return rows
+
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         action, state = self.inner.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
         rows = np.array(np.atleast_2d(action), dtype=np.float32)  # a copy; one row for a single observation
-        cols = self._cols if self._cols is not None else list(range(rows.shape[1]))
-        rows[np.ix_(self.mask(observation, episode_start), cols)] = self._value
-        return rows.reshape(np.shape(action)), state
+        return self.guard(rows, observation, episode_start).reshape(np.shape(action)), state
 
 
 class FallbackPolicy(_GuardedPolicy):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -124,16 +125,6 @@ def tiny_suite(tmp_path, tiny_env_config):
     return str(p)
 
 
-def _candidates():
-    import importlib.util
-
-    path = os.path.join(os.path.dirname(__file__), "..", "..", "benchmarks", "candidates.py")
-    spec = importlib.util.spec_from_file_location("candidates", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_evaluation_of_a_tiny_suite_writes_all_its_files(tmp_path, tiny_suite, trained_run):
     out = tmp_path / "eval"
     best = tmp_path / "best.json"
@@ -160,7 +151,10 @@ def test_evaluation_of_a_tiny_suite_writes_all_its_files(tmp_path, tiny_suite, t
     md = (out / "summary.md").read_text()
     assert "Ratio to the oracle UKF" in md and "| nominal |" in md
     # benchmarks/candidates.py reads this targets table back: the same verdicts and ratio
-    (row,) = _candidates().parse_summary(str(out / "summary.md"))
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
+    from benchmarks.candidates import parse_summary
+
+    (row,) = parse_summary(str(out / "summary.md"))
     verdicts = {t["target"].split(" (")[0]: t["passed"] for t in summary["targets"]}
     assert len(verdicts) == 4
     assert {k: row[k] == "PASS" for k in ("paper", "constant", "per_scenario", "fw_paper")} == {
