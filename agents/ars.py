@@ -20,8 +20,8 @@ leaves only the directions' effects in the differences. Episode seeds are
 ``guard_nis_jump=J`` puts the NIS-jump guard of evaluation's ``,nis_jump=J``
 (:class:`raukf_gym.evaluation.JumpGuardPolicy`, on the raw observations) on every candidate's
 actions during the rollouts, so that the search prices its settings under the guard that a
-campaign puts on top; the validation during training and ``raukf-gym select`` score the models
-without it.
+campaign puts on top; the validation during training and ``raukf-gym select`` score the models,
+and the action-0 reference, with it too (:func:`raukf_gym.agents.train.scored_policy`).
 
 One update costs ``n_envs`` episodes (the first twice with ``obs_warmup``); ``num_timesteps``
 counts env steps (decisions) of all slots.

@@ -10,6 +10,8 @@ against the run's action-0 policy): each verified checkpoint in ``checkpoints/``
 the current best model and, with the zero-action warm start, the untrained policy (a candidate's
 model with its action head zeroed, as training starts it: action 0 everywhere, score 1), so a
 second selection can still fall back to it after the first replaced the untrained best model.
+A run trained with the NIS-jump guard (``algo_kwargs.guard_nis_jump``) is scored with it, the
+reference too (:func:`raukf_gym.agents.train.scored_policy`), as during its training.
 Each distinct policy is scored once: candidates with the same bytes (the final model and the
 last checkpoint) share one row's numbers. With ``--workers N`` every distinct policy of every run is
 a campaign job, and so is the action-0 reference, once for all runs with the same env and suite;
@@ -105,14 +107,15 @@ def score_policy(run_dir: str, key: str, seeds: int, suite_path: str | None) -> 
     """(timesteps, validation RMSE per scenario) of one policy of the run on the first ``seeds``
     seeds of its selection suite: the action-0 reference (``key`` "reference"), the untrained
     policy, or the saved policy labelled ``key``. A campaign job of ``select --workers N``."""
-    from raukf_gym.agents.train import NormalizedModel, validation_rmse
+    from raukf_gym.agents.train import NormalizedModel, scored_policy, validation_rmse
 
     from raukf_gym.policies import PaperPolicy
     from raukf_gym.policy_io import load_model, load_vecnormalize
 
     env_cfg, suite, _, _ = _setting(run_dir, suite_path, None)
+    run_args = _run_args(run_dir)
     if key == "reference":
-        return 0, validation_rmse(suite, env_cfg, PaperPolicy(env_cfg), seeds)
+        return 0, validation_rmse(suite, env_cfg, scored_policy(PaperPolicy(env_cfg), run_args, env_cfg), seeds)
     candidates = dict(_candidates(run_dir))
     if key == "untrained":
         files = list(candidates.values())[-1]
@@ -121,7 +124,7 @@ def score_policy(run_dir: str, key: str, seeds: int, suite_path: str | None) -> 
         files = candidates[key]
         model = load_model(files)
         timesteps = int(model.num_timesteps)
-    return timesteps, validation_rmse(suite, env_cfg, NormalizedModel(model, load_vecnormalize(files)), seeds)
+    return timesteps, validation_rmse(suite, env_cfg, scored_policy(NormalizedModel(model, load_vecnormalize(files)), run_args, env_cfg), seeds)
 
 
 def _finish(run_dir: str, plan: list[tuple], scored: dict, ref: dict, setting: tuple, seeds: int, command: str) -> dict:

@@ -115,6 +115,7 @@ class NormalizedModel:
     """The model being trained, fed with observations normalised by the current VecNormalize."""
 
     variant = "raukf"
+    name = "model"
 
     def __init__(self, model, vecnorm):
         self.model, self.vecnorm = model, vecnorm
@@ -123,6 +124,20 @@ class NormalizedModel:
         if self.vecnorm is not None:
             obs = self.vecnorm.normalize_obs(obs)
         return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+def scored_policy(policy, args: Args, env_cfg):
+    """``policy`` as the validation during training and ``raukf-gym select`` score it: inside the
+    NIS-jump guard (:class:`raukf_gym.evaluation.JumpGuardPolicy`) when the run was trained with
+    ``algo_kwargs.guard_nis_jump: J`` (ARS, agents/ars.py), so that checkpoint selection and the
+    learning curves price a run with the guard it was trained and is evaluated with
+    (``model:RUN,nis_jump=J``); the action-0 reference gets the same guard. Else ``policy`` itself."""
+    jump = (args.algo_kwargs or {}).get("guard_nis_jump")
+    if jump is None:
+        return policy
+    from raukf_gym.evaluation import JumpGuardPolicy
+
+    return JumpGuardPolicy(policy, float(jump), env_cfg.action.learned(), env_cfg.decision_interval_s, env_cfg.startup_hold_s)
 
 
 def validation_rmse(suite, env_cfg, policy, n_seeds: int) -> dict[str, np.ndarray]:
@@ -200,8 +215,9 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
 
     suite = load_suite(resolve_input(args.eval_suite))
     # the reference: the action-0 policy of the training env (the paper settings, or the best
-    # constant with train_best_constant.yaml), on the same validation episodes
-    ref_rmse = validation_rmse(suite, env_cfg, PaperPolicy(env_cfg), args.eval_seeds)
+    # constant with train_best_constant.yaml), on the same validation episodes; with the guard
+    # the run trains with, as every candidate is scored
+    ref_rmse = validation_rmse(suite, env_cfg, scored_policy(PaperPolicy(env_cfg), args, env_cfg), args.eval_seeds)
     metrics_path = os.path.join(run_dir, "metrics.csv")
 
     class TrainCallback(BaseCallback):
@@ -230,7 +246,7 @@ def make_callbacks(args: Args, run_dir: str, env_cfg, vecnorm_getter, t_start: f
                 return  # already evaluated at this step count (e.g. the time budget ended on it)
             self.last_eval = self.model.num_timesteps
             t_eval = time.time()
-            rmse = validation_rmse(suite, env_cfg, NormalizedModel(self.model, vecnorm_getter()), args.eval_seeds)
+            rmse = validation_rmse(suite, env_cfg, scored_policy(NormalizedModel(self.model, vecnorm_getter()), args, env_cfg), args.eval_seeds)
             scores, per_scenario = validation_fields(rmse, ref_rmse, args.selection_tolerance)
             score, ratio, worst_group = scores["selection_score"], scores["ratio_to_reference"], scores["score_group"]
             row = {

@@ -165,3 +165,43 @@ def test_a_guard_ratio_of_one_or_less_is_one_line_and_writes_nothing(tmp_path, c
     err = capsys.readouterr().err
     assert err.startswith("error: algo_kwargs = ") and err.count("\n") == 1 and "guard_nis_jump" in err and "> 1" in err, err
     assert not out.exists()
+
+
+def test_a_run_trained_with_the_guard_is_validated_and_selected_with_it(tmp_path, tiny_env_config, monkeypatch):
+    """``guard_nis_jump=J``: the validation during training and ``raukf-gym select`` score every
+    candidate and the action-0 reference inside the NIS-jump guard of ratio J (the guard's mask runs
+    on their decisions); a run trained without it is scored without it."""
+    from raukf_gym.agents.select_best import score_policy
+    from raukf_gym.agents.train import scored_policy
+
+    from raukf_gym.evaluation import JumpGuardPolicy
+
+    ratios = []
+    mask = JumpGuardPolicy.mask
+
+    def recording(self, observation, episode_start=None):
+        if type(self.inner).__name__ != "_NoPolicy":  # not the rollouts' own guard
+            ratios.append(self.nis_ratio)
+        return mask(self, observation, episode_start)
+
+    monkeypatch.setattr(JumpGuardPolicy, "mask", recording)
+    runs = {}
+    for label, kwargs in (("guarded", "n_delta: 1, guard_nis_jump: 6.3"), ("plain", "n_delta: 1")):
+        args = [a for a in train_args(tiny_env_config) if not a.startswith(("algo_kwargs", "name"))]
+        args += ["algo=ars", f"name={label}", "normalize_reward=false", f"algo_kwargs={{{kwargs}}}"]
+        runs[label] = os.path.join(tmp_path, label)
+        ratios.clear()
+        assert cli_main(["train", *as_set(args), "--out", runs[label], "--quiet"]) == 0
+        assert (6.3 in ratios) == (label == "guarded"), label  # the validation's guard
+        rows = list(csv.DictReader(open(os.path.join(runs[label], "metrics.csv"))))
+        assert float(rows[0]["ratio_to_reference"]) == 1.0  # the untrained policy is the reference, guarded or not
+    for label, run in runs.items():
+        for key in ("reference", "final"):
+            ratios.clear()
+            score_policy(run, key, 1, None)
+            assert ratios and set(ratios) == {6.3} if label == "guarded" else not ratios, (label, key, ratios)
+    from raukf_gym.agents.common import load_args
+    from raukf_gym.agents.train import Args
+
+    inner = object()
+    assert scored_policy(inner, load_args(Args, {}, []), None) is inner
