@@ -18,7 +18,10 @@ the field magnitude healthy on every interval since the filter was last below th
 range for 1000 s once the interval mean NIS has been at least J times its own slow mean on two
 intervals with the field magnitude healthy, :class:`raukf_gym.evaluation.JumpGuardPolicy`;
 ``,nis_jump_locked=J`` instead the same guard whose trigger also needs the process-fault
-detector's measurement-fault lockout on in that interval). ``model:DIR`` of a multi-seed training (``raukf-gym train --seeds``) is one
+detector's measurement-fault lockout on in that interval; ``,crosscheck_deg=T`` after a ``model:``
+spec runs a second filter, ``best_constant`` with the spec's guard, on the same measurements and
+reports the learned filter's estimate while the two are within T deg, the second's otherwise,
+:class:`raukf_gym.evaluation.CrossCheckedPair`). ``model:DIR`` of a multi-seed training (``raukf-gym train --seeds``) is one
 policy with a run per training seed. Every spec is checked, and every model loaded, before any
 episode runs. Writes ``--out`` (default ``runs/evaluate__<time>``): ``runs.csv`` (one row per
 scenario, policy run and seed), ``summary.md`` / ``summary.json`` (mean, 95 % CI, paired

@@ -459,6 +459,69 @@ class VetoedJumpGuardPolicy(JumpGuardPolicy):
         return out
 
 
+class CrossCheckedPair:
+    """Two filters on the same measurements, one reported estimate: the learned policy's filter
+    (``first``, with its fallback) and a second one run by the best constant (``second``, with the
+    spec's guard, if any). At every sample the estimate is the first filter's while its attitude
+    estimate is within ``tolerance_deg`` of the second's, and the second's otherwise (also where
+    either has no estimate). Neither filter reads the other, so the pair is the two runs of the
+    same episode with the output chosen sample by sample (:func:`cross_checked_records`); the
+    choice reads the two estimates only, never truth. Written ``,crosscheck_deg=T`` after a
+    ``model:`` spec; the spec's ``,nis_jump=J`` (or ``,nis_jump_locked=J``) then guards the second
+    filter only.
+
+    Why: the learned settings gain a few per cent in calm and on slow changes, but any policy that
+    changes a trajectory redraws the few episodes in which the detector mistakes a fault's onset
+    (results/README.md, the twentieth pass). Where the two filters agree, the learned estimate is
+    at most ``tolerance_deg`` from the constant's, so it can cost at most that much at any sample;
+    where they disagree, the reported estimate is the constant's, with its losses and no new ones.
+    The error of the pair is at most the second filter's plus ``tolerance_deg`` at every sample
+    (the triangle inequality of the rotation angle). A flight system runs both filters (twice the
+    filter cost) and compares their quaternions."""
+
+    option = "crosscheck_deg"
+
+    def __init__(self, first, second, tolerance_deg: float):
+        self.first, self.second = first, second
+        self.tolerance_deg = float(tolerance_deg)
+        self.variant = first.variant
+        self.train_seed = getattr(first, "train_seed", None)
+        self.name = f"{first.name},{self.option}={self.tolerance_deg:g}"
+
+    def adapt_env(self, env_cfg: EnvConfig) -> EnvConfig:
+        return self.first.adapt_env(env_cfg) if hasattr(self.first, "adapt_env") else env_cfg
+
+    def check_spaces(self, env_cfg: EnvConfig, spec: str) -> None:
+        if hasattr(self.first, "check_spaces"):
+            self.first.check_spaces(env_cfg, spec)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        raise TypeError("a cross-checked pair is two filters, not one policy: run it with run_scenario, which runs both")
+
+
+def attitude_difference_deg(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
+    """The rotation angle between two attitude estimates ``(..., 4)`` (unit quaternions, either
+    sign) [deg]; NaN where either is NaN."""
+    dot = np.abs(np.sum(q_a * q_b, axis=-1))
+    return np.degrees(2.0 * np.arccos(np.minimum(dot, 1.0)))
+
+
+def cross_checked_records(rec_first: np.ndarray, rec_second: np.ndarray, tolerance_deg: float, n_samples: int) -> tuple[np.ndarray, float]:
+    """The pair's records ``(n_samples, N_REC)``: each sample's row from the first filter where its
+    estimate (``REC_Q_HAT``) is within ``tolerance_deg`` of the second's, else from the second;
+    and the share of samples from the first. A run that stopped early (numerical divergence) has
+    no estimate for the rest of the episode: its rows there are NaN and the other's are taken
+    (both NaN: lost, as :func:`run_metrics` counts it)."""
+    from raukf_gym.filter import kernel as K
+
+    def full(rec):
+        return rec if rec.shape[0] >= n_samples else np.concatenate([rec, np.full((n_samples - rec.shape[0], K.N_REC), np.nan)])
+
+    a, b = full(rec_first), full(rec_second)
+    first = attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) <= tolerance_deg  # NaN: False
+    return np.where(first[:, None], a, b), float(np.mean(first)) if first.size else 0.0
+
+
 #: options after a ``model:`` spec's run directory (``model:RUN_DIR[@best],fallback_nis=R``) or
 #: after ``best_constant[:FILE]`` (the recovery options and the guards): (low, high], low excluded; one at a
 #: time, except that one guard (nis_jump or nis_jump_locked) may join one of the others
@@ -468,9 +531,12 @@ MODEL_OPTIONS = {
     "recover_latched_nis": (1.0, 1e6),
     "nis_jump": (1.0, 1e6),
     "nis_jump_locked": (1.0, 1e6),
+    "crosscheck_deg": (0.0, 180.0),
 }
 CONSTANT_OPTIONS = ("recover_nis", "recover_latched_nis", "nis_jump", "nis_jump_locked")
 JUMP_GUARD_OPTIONS = ("nis_jump", "nis_jump_locked")
+#: options that may join the others (one of each group at most)
+PAIR_OPTIONS = ("crosscheck_deg",)
 
 
 def _allowed_options(names: Sequence[str]) -> str:
@@ -496,7 +562,7 @@ def _parse_options(spec: str, parts: Sequence[str], names: Sequence[str]) -> dic
         if not (lo < x <= hi):
             raise ConfigError(f"policy {spec!r}: {k} = {v.strip()} is out of range: allowed {lo:g} < {k} <= {hi:g}")
         options[k] = x
-    for group in ([k for k in options if k not in JUMP_GUARD_OPTIONS], [k for k in options if k in JUMP_GUARD_OPTIONS]):
+    for group in ([k for k in options if k not in (*JUMP_GUARD_OPTIONS, *PAIR_OPTIONS)], [k for k in options if k in JUMP_GUARD_OPTIONS]):
         if len(group) > 1:
             raise ConfigError(f"policy {spec!r}: {' and '.join(group)} are alternatives; give one")
     return options
@@ -583,7 +649,7 @@ POLICY_SPECS = (
     "paper, ukf, q_only, r_only, oracle, process_fault, random, "
     "constant:gamma=G,chi2_threshold=T[,mu=M,pf_threshold=Z,pf_cap_deg_h=C,pf_refractory_s=S,q_max_ratio=R], "
     "best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J], "
-    "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J]"
+    "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J][,crosscheck_deg=T]"
 )
 
 
@@ -658,6 +724,10 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
         own_env = pol.adapt_env(env_cfg)
         names = own_env.action.learned()
         guarded = FallbackPolicy(pol, options["fallback_nis"]) if "fallback_nis" in options else _recover(spec, pol, options, names)
+        if "crosscheck_deg" in options:
+            # the guard goes to the second filter, the best constant (CrossCheckedPair)
+            backup = policy_from_spec(",".join(["best_constant", *(f"{k}={options[k]!r}" for k in JUMP_GUARD_OPTIONS if k in options)]), env_cfg)
+            return CrossCheckedPair(guarded, backup, options["crosscheck_deg"])
         return _jump_guard(spec, guarded, options, names, own_env)
     if spec == "best_constant" or spec.startswith(("best_constant:", "best_constant,")):
         path, options = split_constant_spec(spec)
@@ -813,17 +883,34 @@ def scenario_draw(env_cfg: EnvConfig, faults: Sequence[FaultConfig] = ()):
     return scenario_fn
 
 
+def _run_pair(sc: SuiteScenario, pair: CrossCheckedPair, env_cfg: EnvConfig, seeds: Sequence[int]) -> list[dict]:
+    """Both filters of a :class:`CrossCheckedPair` on ``seeds`` (the same truth, noise and faults:
+    the learned policy's env differs from the scenario's in its action mapping only), and the
+    metrics of the reported estimate. Divergence, lost resets and the counters are the second
+    filter's, whose rows the pair takes wherever the first has none."""
+    first_cfg = pair.adapt_env(env_cfg)
+    core_first, recs_first = run_episodes(first_cfg, pair.first, seeds, scenario_draw(first_cfg, sc.faults))
+    core, recs_second = run_episodes(env_cfg, pair.second, seeds, scenario_draw(env_cfg, sc.faults))
+    if core_first.scenarios != core.scenarios:
+        raise RuntimeError("the two filters of a cross-checked pair drew different episodes")  # adapt_env changes the action mapping only
+    recs = [cross_checked_records(a, b, pair.tolerance_deg, core.n_samples)[0] for a, b in zip(recs_first, recs_second, strict=True)]
+    return run_metrics(sc, core, recs)
+
+
 def run_scenario(suite: SuiteConfig, sc: SuiteScenario, make_policy, label: str, seeds: Sequence[int], base: EnvConfig | None = None) -> list[dict]:
     """One scenario for one policy (``make_policy(env_cfg)``) on ``seeds``: a metrics row per seed.
     ``base``: the env config the scenario modifies (default the suite's); a learned policy runs
     with its own action mapping (``adapt_env``)."""
     env_cfg = scenario_env_config(suite, sc, base)
     policy = make_policy(env_cfg)
-    if hasattr(policy, "adapt_env"):
-        env_cfg = policy.adapt_env(env_cfg)
     t0 = time.perf_counter()
-    core, recs = run_episodes(env_cfg, policy, seeds, scenario_draw(env_cfg, sc.faults))
-    rows = run_metrics(sc, core, recs)
+    if isinstance(policy, CrossCheckedPair):
+        rows = _run_pair(sc, policy, env_cfg, seeds)
+    else:
+        if hasattr(policy, "adapt_env"):
+            env_cfg = policy.adapt_env(env_cfg)
+        core, recs = run_episodes(env_cfg, policy, seeds, scenario_draw(env_cfg, sc.faults))
+        rows = run_metrics(sc, core, recs)
     el = time.perf_counter() - t0
     return [{"scenario": sc.name, "policy": label, "seed": int(s), **r, "job_s": el} for s, r in zip(seeds, rows)]
 

@@ -590,3 +590,75 @@ def test_a_suite_in_an_env_with_lost_reset_reports_its_resets(tmp_path, tiny_env
         else:
             assert min(resets) >= 1 and f"{sum(resets)} resets" in summary, (resets, summary[:2000])
     assert max(rmse["on"]) < 0.7 * min(rmse["off"]), rmse  # 22-26 deg against 43-51 when this test was written
+
+
+def test_cross_checked_records_take_the_first_filter_where_the_estimates_agree_by_hand():
+    """Sample by sample: the first filter's row where its quaternion is within the tolerance of
+    the second's (either sign), else the second's; NaN estimates and a run that stopped early take
+    the other's rows."""
+    from raukf_gym.evaluation import attitude_difference_deg, cross_checked_records
+    from raukf_gym.filter import kernel as K
+
+    def rec(angles_deg, marker):
+        r = np.zeros((len(angles_deg), K.N_REC))
+        r[:, K.REC_ERR] = marker
+        half = np.radians(np.asarray(angles_deg, float)) / 2.0
+        r[:, K.REC_Q_HAT + 2], r[:, K.REC_Q_HAT + 3] = np.sin(half), np.cos(half)  # about z, scalar last
+        return r
+
+    first, second = rec([0.0, 0.1, 0.3, 10.0, 0.0], 1.0), rec([0.0, 0.0, 0.0, 10.1, 0.0], 2.0)
+    second[3, K.REC_Q_HAT :] *= -1.0  # the same attitude
+    first[4, K.REC_Q_HAT] = np.nan
+    np.testing.assert_allclose(attitude_difference_deg(first[:4, K.REC_Q_HAT :], second[:4, K.REC_Q_HAT :]), [0.0, 0.1, 0.3, 0.1], atol=1e-9)
+    out, share = cross_checked_records(first, second, 0.2, 5)
+    assert out[:, K.REC_ERR].tolist() == [1.0, 1.0, 2.0, 1.0, 2.0] and share == 0.6
+    out, share = cross_checked_records(first[:2], second, 0.2, 5)  # the first stopped after two samples
+    assert out[:, K.REC_ERR].tolist() == [1.0, 1.0, 2.0, 2.0, 2.0] and share == 0.4
+    out, _ = cross_checked_records(first, second[:3], 0.2, 5)  # both without an estimate: lost (NaN)
+    assert out[:3, K.REC_ERR].tolist() == [1.0, 1.0, 2.0] and np.isnan(out[3:, K.REC_ERR]).all()
+
+
+def test_crosscheck_spec_options():
+    from raukf_gym.evaluation import split_constant_spec, split_model_spec
+    from raukf_gym.validation import ConfigError
+
+    assert split_model_spec("model:runs/a,fallback_nis=10,nis_jump=6.3,crosscheck_deg=0.2") == (
+        "runs/a",
+        "",
+        {"fallback_nis": 10.0, "nis_jump": 6.3, "crosscheck_deg": 0.2},
+    )
+    assert split_model_spec("model:runs/a@best,crosscheck_deg=180") == ("runs/a", "best", {"crosscheck_deg": 180.0})
+    for bad, words in [("model:runs/a,crosscheck_deg=0", "out of range: allowed 0 < crosscheck_deg <= 180"),
+                       ("model:runs/a,crosscheck_deg=181", "out of range"), ("best_constant,crosscheck_deg=0.2", "is not an option")]:  # fmt: skip
+        with pytest.raises(ConfigError, match=words):
+            split_model_spec(bad) if bad.startswith("model:") else split_constant_spec(bad)
+
+
+def test_a_cross_checked_pair_is_its_learned_filter_or_the_guarded_constant_at_the_tolerances_ends(tmp_path, trained_run, tiny_env_config):
+    """``model:DIR,crosscheck_deg=T``: with T = 180 deg every sample is the learned filter's (the
+    model's own rows); with T so small that only identical estimates agree, every sample is the
+    second filter's, the best constant with the spec's guard; in between, no sample's error is
+    above the second's by more than T (the triangle inequality)."""
+    from raukf_gym.envs.config import env_config_from
+    from raukf_gym.evaluation import CrossCheckedPair, load_suite, policy_from_spec, run_scenario
+
+    step = {"kind": "gyro_bias_step", "axis": "y", "t_start_s": 4100.0, "duration_s": 1900.0, "size": 300.0}
+    suite = {"env_config": tiny_env_config, "seeds": 2, "base_seed": 1500000,
+             "scenarios": [{"name": "step", "duration_s": 6000.0, "randomize": None, "faults": [step]}]}  # fmt: skip
+    (tmp_path / "suite.yaml").write_text(yaml.safe_dump(suite))
+    s = load_suite(str(tmp_path / "suite.yaml"))
+    sc, seeds = s.scenarios[0], s.scenario_seeds("step", 2)
+
+    def rows(spec):
+        return [(r["attitude_rmse_deg"], r["fault_window_max_deg"], r["final_error_deg"]) for r in run_scenario(s, sc, lambda e: policy_from_spec(spec, e), spec, seeds)]
+
+    model, guarded = rows(f"model:{trained_run}@best"), rows("best_constant,nis_jump=6.3")
+    assert model != guarded
+    assert rows(f"model:{trained_run}@best,nis_jump=6.3,crosscheck_deg=180") == model  # the guard goes to the second filter only
+    assert rows(f"model:{trained_run}@best,nis_jump=6.3,crosscheck_deg=1e-12") == guarded
+    mid = rows(f"model:{trained_run}@best,nis_jump=6.3,crosscheck_deg=1")
+    assert all(m[1] <= g[1] + 1.0 + 1e-9 for m, g in zip(mid, guarded)), (mid, guarded)
+    pair = policy_from_spec(f"model:{trained_run}@best,crosscheck_deg=1", env_config_from(tiny_env_config))
+    assert isinstance(pair, CrossCheckedPair) and pair.second.name == "best_constant" and pair.name.endswith(",crosscheck_deg=1")
+    with pytest.raises(TypeError, match="two filters"):
+        pair.predict(np.zeros((1, 3)))

@@ -199,3 +199,18 @@ def test_dipole_model_mismatch_changes_only_the_filter_side_and_degrades_it():
         _, out = _run(sc, FilterConfig(), tr, "raukf")
         errs.append(np.sqrt(np.mean(out.rec[0, t >= 3000.0, K.REC_ERR] ** 2)))
     assert errs[1] > 2.0 * errs[0], errs
+
+
+def test_records_hold_the_committed_estimate_whose_angle_to_the_truth_is_the_error(consistent_setup):
+    """``REC_Q_HAT``: the unit quaternion the step committed (the filter's q_hat after the last
+    step), and its rotation angle to the truth is ``REC_ERR`` (what a cross-check between two
+    filters compares is their estimates, never truth)."""
+    from raukf_gym.evaluation import attitude_difference_deg
+
+    sc, cfg, traj = consistent_setup
+    bf, out = _run(sc, cfg, traj, "raukf")
+    q = out.rec[:, :, K.REC_Q_HAT : K.REC_Q_HAT + 4]
+    np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-12)
+    np.testing.assert_array_equal(q[:, -1], bf.q_hat)
+    q_true = traj.q_BI_true[:, 1 : 1 + out.rec.shape[1]]  # record k: the sample after k steps
+    np.testing.assert_allclose(attitude_difference_deg(q, q_true), out.rec[:, :, K.REC_ERR], atol=1e-6)
