@@ -524,7 +524,8 @@ def cross_checked_records(rec_first: np.ndarray, rec_second: np.ndarray, toleran
 
 #: options after a ``model:`` spec's run directory (``model:RUN_DIR[@best],fallback_nis=R``) or
 #: after ``best_constant[:FILE]`` (the recovery options and the guards): (low, high], low excluded; one at a
-#: time, except that one guard (nis_jump or nis_jump_locked) may join one of the others
+#: time, except that one guard (nis_jump or nis_jump_locked) may join one of the others, and a model's
+#: crosscheck_deg (:class:`CrossCheckedPair`) any of them
 MODEL_OPTIONS = {
     "fallback_nis": (1.0, 1e6),
     "recover_nis": (1.0, 1e6),
