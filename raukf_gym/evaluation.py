@@ -200,7 +200,27 @@ class LearnedPolicy:
         return self.model.predict(self.normalize(np.asarray(observation, dtype=np.float32)), state=state, episode_start=episode_start, deterministic=deterministic)
 
 
-class _GuardedPolicy:
+class _OnPolicy:
+    """What wraps a policy (``inner``) and reports as it: its variant, training seed and name with
+    ``option=value`` added, its env (``adapt_env``) and its check of the spaces."""
+
+    option = ""
+
+    def _wrap(self, inner, value: float) -> None:
+        self.inner = inner
+        self.variant = inner.variant
+        self.train_seed = getattr(inner, "train_seed", None)
+        self.name = f"{inner.name},{self.option}={value:g}"
+
+    def adapt_env(self, env_cfg: EnvConfig) -> EnvConfig:
+        return self.inner.adapt_env(env_cfg) if hasattr(self.inner, "adapt_env") else env_cfg
+
+    def check_spaces(self, env_cfg: EnvConfig, spec: str) -> None:
+        if hasattr(self.inner, "check_spaces"):
+            self.inner.check_spaces(env_cfg, spec)
+
+
+class _GuardedPolicy(_OnPolicy):
     """A policy with a guard on its action: on every row of a batch of observations that
     :meth:`mask` selects, the entries ``_cols`` (every entry when None) take ``_value``. The guard
     reads the observation only, never truth (the newest frame's entries when frames are stacked).
@@ -209,25 +229,14 @@ class _GuardedPolicy:
     recovery; :class:`JumpGuardPolicy` reads ``nis_ratio`` as the jump of the interval NIS over
     that slow mean instead. Subclasses set ``option`` (the spec's option name) and :meth:`mask`."""
 
-    option = ""
     _cols: list[int] | None = None
     _value = 0.0
 
     def __init__(self, inner, nis_ratio: float):
-        self.inner = inner
         self.nis_ratio = float(nis_ratio)
         self._i_slow = O_NIS_SLOW
         self._threshold = math.log10(self.nis_ratio)
-        self.variant = inner.variant
-        self.train_seed = getattr(inner, "train_seed", None)
-        self.name = f"{inner.name},{self.option}={self.nis_ratio:g}"
-
-    def adapt_env(self, env_cfg: EnvConfig) -> EnvConfig:
-        return self.inner.adapt_env(env_cfg) if hasattr(self.inner, "adapt_env") else env_cfg
-
-    def check_spaces(self, env_cfg: EnvConfig, spec: str) -> None:
-        if hasattr(self.inner, "check_spaces"):
-            self.inner.check_spaces(env_cfg, spec)
+        self._wrap(inner, self.nis_ratio)
 
     def lost(self, obs: np.ndarray) -> np.ndarray:
         """Rows of a 2-D batch whose slow mean NIS is at or above the trigger."""
@@ -459,7 +468,7 @@ class VetoedJumpGuardPolicy(JumpGuardPolicy):
         return out
 
 
-class CrossCheckedPair:
+class CrossCheckedPair(_OnPolicy):
     """Two filters on the same measurements, one reported estimate: the learned policy's filter
     (``first``, with its fallback) and a second one run by the best constant (``second``, with the
     spec's guard, if any). At every sample the estimate is the first filter's while its attitude
@@ -484,16 +493,7 @@ class CrossCheckedPair:
     def __init__(self, first, second, tolerance_deg: float):
         self.first, self.second = first, second
         self.tolerance_deg = float(tolerance_deg)
-        self.variant = first.variant
-        self.train_seed = getattr(first, "train_seed", None)
-        self.name = f"{first.name},{self.option}={self.tolerance_deg:g}"
-
-    def adapt_env(self, env_cfg: EnvConfig) -> EnvConfig:
-        return self.first.adapt_env(env_cfg) if hasattr(self.first, "adapt_env") else env_cfg
-
-    def check_spaces(self, env_cfg: EnvConfig, spec: str) -> None:
-        if hasattr(self.first, "check_spaces"):
-            self.first.check_spaces(env_cfg, spec)
+        self._wrap(first, self.tolerance_deg)  # its env and spaces are the learned filter's
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         raise TypeError("a cross-checked pair is two filters, not one policy: run it with run_scenario, which runs both")
