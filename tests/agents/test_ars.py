@@ -93,8 +93,11 @@ def test_a_false_from_the_callback_ends_training_after_the_update(tiny_env_confi
     assert model.env.obs_rms.count < warmed.env.obs_rms.count
 
 
-def test_ars_trains_selects_and_evaluates_through_the_cli(tmp_path, tiny_env_config):
-    from raukf_gym.evaluation import LearnedPolicy
+def test_ars_trains_selects_and_evaluates_through_the_cli(tmp_path, tiny_env_config, monkeypatch):
+    from raukf_gym.evaluation import JumpGuardPolicy, LearnedPolicy
+
+    guarded = []  # a run trained without the guard is validated and selected without it
+    monkeypatch.setattr(JumpGuardPolicy, "mask", lambda self, *a, **k: guarded.append(self) or np.zeros(len(a[0]), bool))
 
     ars = ["algo=ars", "name=tiny_ars", "normalize_reward=false", "algo_kwargs={n_delta: 1, policy_kwargs: {with_bias: true}}"]
     run = os.path.join(tmp_path, "tiny_ars")
@@ -109,6 +112,7 @@ def test_ars_trains_selects_and_evaluates_through_the_cli(tmp_path, tiny_env_con
     assert [r["candidate"] for r in csv.DictReader(open(os.path.join(run, "selection.csv")))][0] == "untrained"
     assert cli_main(["train", "--resume", run, "--set", "total_timesteps=384", "--quiet"]) == 0
     assert json.load(open(os.path.join(run, "run.json")))["timesteps"] >= 384
+    assert not guarded
 
 
 @pytest.mark.parametrize("n_envs, n_delta", [(6, 2), (4, 0), (4, "two")])
@@ -170,9 +174,10 @@ def test_a_guard_ratio_of_one_or_less_is_one_line_and_writes_nothing(tmp_path, c
 def test_a_run_trained_with_the_guard_is_validated_and_selected_with_it(tmp_path, tiny_env_config, monkeypatch):
     """``guard_nis_jump=J``: the validation during training and ``raukf-gym select`` score every
     candidate and the action-0 reference inside the NIS-jump guard of ratio J (the guard's mask runs
-    on their decisions); a run trained without it is scored without it."""
+    on their decisions); a run trained without it is scored without it (the CLI test above)."""
+    from raukf_gym.agents.common import load_args
     from raukf_gym.agents.select_best import score_policy
-    from raukf_gym.agents.train import scored_policy
+    from raukf_gym.agents.train import Args, scored_policy
 
     from raukf_gym.evaluation import JumpGuardPolicy
 
@@ -185,23 +190,16 @@ def test_a_run_trained_with_the_guard_is_validated_and_selected_with_it(tmp_path
         return mask(self, observation, episode_start)
 
     monkeypatch.setattr(JumpGuardPolicy, "mask", recording)
-    runs = {}
-    for label, kwargs in (("guarded", "n_delta: 1, guard_nis_jump: 6.3"), ("plain", "n_delta: 1")):
-        args = [a for a in train_args(tiny_env_config) if not a.startswith(("algo_kwargs", "name"))]
-        args += ["algo=ars", f"name={label}", "normalize_reward=false", f"algo_kwargs={{{kwargs}}}"]
-        runs[label] = os.path.join(tmp_path, label)
+    args = [a for a in train_args(tiny_env_config) if not a.startswith(("algo_kwargs", "name"))]
+    args += ["algo=ars", "name=guarded", "normalize_reward=false", "algo_kwargs={n_delta: 1, guard_nis_jump: 6.3}"]
+    run = os.path.join(tmp_path, "guarded")
+    assert cli_main(["train", *as_set(args), "--out", run, "--quiet"]) == 0
+    assert set(ratios) == {6.3}  # the validation's guard
+    rows = list(csv.DictReader(open(os.path.join(run, "metrics.csv"))))
+    assert float(rows[0]["ratio_to_reference"]) == 1.0  # the untrained policy is the reference, both guarded
+    for key in ("reference", "final"):
         ratios.clear()
-        assert cli_main(["train", *as_set(args), "--out", runs[label], "--quiet"]) == 0
-        assert (6.3 in ratios) == (label == "guarded"), label  # the validation's guard
-        rows = list(csv.DictReader(open(os.path.join(runs[label], "metrics.csv"))))
-        assert float(rows[0]["ratio_to_reference"]) == 1.0  # the untrained policy is the reference, guarded or not
-    for label, run in runs.items():
-        for key in ("reference", "final"):
-            ratios.clear()
-            score_policy(run, key, 1, None)
-            assert ratios and set(ratios) == {6.3} if label == "guarded" else not ratios, (label, key, ratios)
-    from raukf_gym.agents.common import load_args
-    from raukf_gym.agents.train import Args
-
+        score_policy(run, key, 1, None)
+        assert set(ratios) == {6.3}, (key, ratios)
     inner = object()
     assert scored_policy(inner, load_args(Args, {}, []), None) is inner
