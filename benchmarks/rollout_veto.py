@@ -111,6 +111,7 @@ class ThresholdOffAt:
 
 def episode_rmse(core, recs) -> np.ndarray:
     """Per episode: the RMSE [deg] over its last three quarters (lost samples filled)."""
+    from raukf_gym.evaluation import nan_padded
     from raukf_gym.filter import kernel as K
     from raukf_gym.metrics import lost_filled
 
@@ -119,8 +120,7 @@ def episode_rmse(core, recs) -> np.ndarray:
     window = t > core.cfg.episode_duration_s / 4.0
     out = []
     for rec in recs:
-        if rec.shape[0] < n:
-            rec = np.concatenate([rec, np.full((n - rec.shape[0], K.N_REC), np.nan)])
+        rec = nan_padded(rec, n)
         out.append(float(np.sqrt(np.mean(lost_filled(rec[window, K.REC_ERR]) ** 2))))
     return np.array(out)
 

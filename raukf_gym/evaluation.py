@@ -501,9 +501,23 @@ class CrossCheckedPair(_OnPolicy):
 
 def attitude_difference_deg(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
     """The rotation angle between two attitude estimates ``(..., 4)`` (unit quaternions, either
-    sign) [deg]; NaN where either is NaN."""
-    dot = np.abs(np.sum(q_a * q_b, axis=-1))
-    return np.degrees(2.0 * np.arccos(np.minimum(dot, 1.0)))
+    sign) [deg], by :func:`raukf_gym.quaternion.error_angles_batch`; NaN where either is NaN."""
+    from raukf_gym.quaternion import error_angles_batch
+
+    a = np.ascontiguousarray(q_a, dtype=float).reshape(-1, 4)
+    b = np.ascontiguousarray(q_b, dtype=float).reshape(-1, 4)
+    angle = np.empty(a.shape[0])
+    error_angles_batch(a, b, angle, np.empty((a.shape[0], 3)))
+    return np.degrees(angle).reshape(np.shape(q_a)[:-1])
+
+
+def nan_padded(rec: np.ndarray, n_samples: int) -> np.ndarray:
+    """``rec (steps, N_REC)`` with NaN rows up to ``n_samples``: a run that stopped early (numerical
+    divergence) has no estimate for the rest of the episode, and those samples count as lost
+    (:mod:`raukf_gym.metrics`); they do not drop out of its scores."""
+    from raukf_gym.filter import kernel as K
+
+    return rec if rec.shape[0] >= n_samples else np.concatenate([rec, np.full((n_samples - rec.shape[0], K.N_REC), np.nan)])
 
 
 def cross_checked_records(rec_first: np.ndarray, rec_second: np.ndarray, tolerance_deg: float, n_samples: int) -> tuple[np.ndarray, float]:
@@ -514,10 +528,7 @@ def cross_checked_records(rec_first: np.ndarray, rec_second: np.ndarray, toleran
     (both NaN: lost, as :func:`run_metrics` counts it)."""
     from raukf_gym.filter import kernel as K
 
-    def full(rec):
-        return rec if rec.shape[0] >= n_samples else np.concatenate([rec, np.full((n_samples - rec.shape[0], K.N_REC), np.nan)])
-
-    a, b = full(rec_first), full(rec_second)
+    a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
     first = attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) <= tolerance_deg  # NaN: False
     return np.where(first[:, None], a, b), float(np.mean(first)) if first.size else 0.0
 
@@ -825,10 +836,7 @@ def run_metrics(sc: SuiteScenario, core, recs: list[np.ndarray]) -> list[dict]:
     t = (np.arange(n) + 1) * dt
     for i, rec in enumerate(recs):
         scen = core.scenarios[i]
-        if rec.shape[0] < n:
-            # a run that stopped early (numerical divergence) has no estimate for the rest of the
-            # episode: those samples count as lost, they do not drop out of its scores
-            rec = np.concatenate([rec, np.full((n - rec.shape[0], K.N_REC), np.nan)])
+        rec = nan_padded(rec, n)
         fw = [(f.t_start_s, f.t_start_s + f.duration_s) for f in scen.faults]
         if fw:
             f0, f1 = min(a for a, _ in fw), max(b for _, b in fw)
