@@ -157,9 +157,18 @@ def _episode_ci(flat: Sequence[dict], learned: str, baseline: str, scenario: str
     return len(seeds), float(lo), float(hi)
 
 
+def static_baselines(labels) -> list[str]:
+    """The static settings of a campaign that issue 11's targets compare a learned policy with:
+    ``best_constant`` and every ``constant:...`` (a second best constant, e.g. one re-tuned in the
+    suite's filter), in campaign order."""
+    return [p for p in labels if p == "best_constant" or p.startswith("constant:")]
+
+
 def targets(rows: Sequence[dict], acr: dict, learned: str) -> list[dict]:
     """Issue 11's targets for ``learned`` (IQM over its training runs; paired tests on the
-    run-averaged episodes of :func:`collapse_runs`)."""
+    run-averaged episodes of :func:`collapse_runs`): against the paper settings, and against each
+    static setting of :func:`static_baselines`, so that a campaign with two best constants holds
+    the learned policy to both."""
     from raukf_gym.evaluation import overall
 
     pol = acr["policies"]
@@ -168,7 +177,8 @@ def targets(rows: Sequence[dict], acr: dict, learned: str) -> list[dict]:
     flat = collapse_runs(rows)
     L = pol[learned]
     out = []
-    for base, bound in (("paper", 0.6), ("best_constant", 0.85)):
+    statics = static_baselines(pol)
+    for base, bound in (("paper", 0.6), *((b, 0.85) for b in statics)):
         if base not in pol:
             continue
         ratio = L["suite_rmse_iqm"] / pol[base]["suite_rmse_iqm"]
@@ -182,19 +192,19 @@ def targets(rows: Sequence[dict], acr: dict, learned: str) -> list[dict]:
                 f"{L['n_runs']} training runs",
             }
         )
-    if "best_constant" in pol:
+    for base in statics:
         worst = []
         for sc, e in L["per_scenario"].items():
-            b = pol["best_constant"]["per_scenario"][sc]
+            b = pol[base]["per_scenario"][sc]
             worst.append((e["rmse_iqm"] / b["rmse_iqm"], sc, "RMSE"))
             if "fault_max_iqm" in e:
                 worst.append((e["fault_max_iqm"] / b["fault_max_iqm"], sc, "fault-window max"))
         r, sc, m = max(worst)
-        n, lo, hi = _episode_ci(flat, learned, "best_constant", sc, "attitude_rmse_deg" if m == "RMSE" else "fault_window_max_deg")
+        n, lo, hi = _episode_ci(flat, learned, base, sc, "attitude_rmse_deg" if m == "RMSE" else "fault_window_max_deg")
         over = sorted({s for x, s, _ in worst if x > SCENARIO_TOLERANCE})
         out.append(
             {
-                "target": "no scenario more than 5 % worse than best_constant (IQM; RMSE and fault-window max)",
+                "target": f"no scenario more than 5 % worse than {base} (IQM; RMSE and fault-window max)",
                 "passed": bool(r <= SCENARIO_TOLERANCE),
                 "measured": f"worst: {sc} {m} ratio {r:.3f} (ratio of its episode means, paired bootstrap 95 % CI over {n} episodes: {lo:.3f}-{hi:.3f}); "
                 f"{len(over)} of {len(L['per_scenario'])} scenarios above {SCENARIO_TOLERANCE}",

@@ -31,6 +31,13 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
     assert holdout_3.scenarios == holdout.scenarios and holdout_3.env_config == holdout.env_config
     holdout_4 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_4.yaml"))  # the fourth holdout (the fifteenth pass)
     assert holdout_4.scenarios == holdout.scenarios and holdout_4.env_config == holdout.env_config
+    flat = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_flatline.yaml"))  # the twenty-first pass: the filter with the flat-line check
+    holdout_5 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_5_flatline.yaml"))  # the fifth holdout (the twenty-first pass)
+    test_flat = load_suite(os.path.join(REPO, "configs", "scenarios", "test_4500000_flatline.yaml"))
+    test_4500000 = load_suite(os.path.join(REPO, "configs", "scenarios", "test_4500000.yaml"))
+    assert flat.scenarios == val.scenarios and flat.all_seeds(50) == val.all_seeds(50) and flat.env_config.endswith("train_flatline.yaml")
+    assert holdout_5.scenarios == holdout.scenarios and holdout_5.env_config == flat.env_config
+    assert test_flat.scenarios == test_4500000.scenarios == test.scenarios and test_flat.all_seeds() == test_4500000.all_seeds() and test_flat.env_config == flat.env_config
     reset_3 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_3_lost_reset.yaml"))  # the third holdout with the reset (the eighth pass)
     assert reset_3.scenarios == holdout.scenarios and reset_3.all_seeds() == holdout_3.all_seeds() and reset_3.env_config == reset.env_config
     val_reset = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_lost_reset.yaml"))  # the selection episodes of runs/ppo_lost_reset
@@ -48,6 +55,8 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
         "second validation holdout": holdout_2.all_seeds(),
         "third validation holdout": holdout_3.all_seeds(),
         "fourth validation holdout": holdout_4.all_seeds(),
+        "fifth validation holdout": holdout_5.all_seeds(),
+        "test from 4,500,000": test_4500000.all_seeds(),
         "test": test.all_seeds(),
         "test before issue 11": range(1_000_000, 1_000_010),
         "test of RAUKF-v1 (issue 11)": range(2_000_000, 2_000_010),
@@ -58,7 +67,7 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
         "training env streams": range(0, 1000),
     }
     assert len(val.all_seeds()) == len(test.all_seeds()) == len(test.scenarios) * test.seeds  # independent draws per scenario
-    assert len(holdout.all_seeds()) == len(holdout_2.all_seeds()) == len(holdout_3.all_seeds()) == len(holdout_4.all_seeds()) == len(holdout.scenarios) * 50
+    assert len(holdout.all_seeds()) == len(holdout_2.all_seeds()) == len(holdout_3.all_seeds()) == len(holdout_4.all_seeds()) == len(holdout_5.all_seeds()) == len(holdout.scenarios) * 50
     names = list(ranges)
     for i, a in enumerate(names):
         for b in names[i + 1 :]:
@@ -147,6 +156,33 @@ def test_targets_by_hand():
         dict(r, attitude_rmse_deg=r["attitude_rmse_deg"] * 0.2, fault_window_max_deg=r["fault_window_max_deg"] * 0.2) if r["policy"] == "learned" else r for r in rows
     ]
     assert all(x["passed"] for x in across_seeds.targets(good, across_seeds.across_seeds(good, reps=200), "learned"))
+
+
+def test_targets_hold_the_learned_policy_to_every_static_baseline():
+    """A second best constant (``constant:...``, e.g. re-tuned in the suite's filter) gets its own
+    0.85 x and per-scenario targets beside best_constant's, by hand; a rule on the constant
+    (``best_constant,nis_jump=...``) is not a static baseline and gets none."""
+    good = [
+        dict(r, attitude_rmse_deg=r["attitude_rmse_deg"] * 0.2, fault_window_max_deg=r["fault_window_max_deg"] * 0.2) if r["policy"] == "learned" else r
+        for r in _campaign(seeds_per_scenario=6, jitter=0.01)
+    ]
+    second = "constant:gamma=0.03,chi2_threshold=2.0"
+    # the second constant: 0.02 + 0.001 i deg on scenario A (mean 0.0225, against the learned runs' 0.05, 0.1, 0.05 + jitter:
+    # about 3 x worse there), as best_constant on B (fault-window maxima as best_constant's everywhere)
+    rows = good + [dict(r, policy=second, attitude_rmse_deg=0.02 + 0.001 * r["seed"] if r["scenario"] == "A" else r["attitude_rmse_deg"])
+                   for r in good if r["policy"] == "best_constant"]  # fmt: skip
+    rows += [dict(r, policy="best_constant,nis_jump=6.3", attitude_rmse_deg=0.01) for r in good if r["policy"] == "best_constant"]
+    assert across_seeds.static_baselines(dict.fromkeys(r["policy"] for r in rows)) == ["best_constant", second]
+    got = {x["target"]: x for x in across_seeds.targets(rows, across_seeds.across_seeds(rows, reps=200), "learned")}
+    assert len(got) == 6 and not any("nis_jump" in t for t in got)
+    assert got["suite mean RMSE, IQM over training runs, <= 0.85 x best_constant (paired p < 0.01)"]["passed"]
+    assert got["no scenario more than 5 % worse than best_constant (IQM; RMSE and fault-window max)"]["passed"]
+    worst = got[f"no scenario more than 5 % worse than {second} (IQM; RMSE and fault-window max)"]
+    assert not worst["passed"] and worst["measured"].startswith("worst: A RMSE ratio")
+    # suite: the learned runs' suite means 0.075, 0.25, 0.125 (+ jitter), IQM 0.155, against (0.0225 + 1.025) / 2 = 0.5237:
+    # ratio 0.296, but the learned policy is worse on all 6 episodes of A, so the paired test misses p < 0.01
+    vs_second = got[f"suite mean RMSE, IQM over training runs, <= 0.85 x {second} (paired p < 0.01)"]
+    assert not vs_second["passed"] and "vs 0.5237 deg: ratio 0.296" in vs_second["measured"] and "over 12 paired episodes" in vs_second["measured"]
 
 
 def test_a_multi_seed_training_directory_is_one_policy(tmp_path, trained_run, tiny_env_config):

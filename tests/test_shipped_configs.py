@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import glob
 import os
 
@@ -52,3 +53,15 @@ def test_configs_readme_lists_every_shipped_config():
     text = open(readme).read()
     missing = [rel for rel in SHIPPED if f"`{rel}`" not in text]
     assert not missing, f"configs/README.md does not list {missing}"
+
+
+@pytest.mark.parametrize(
+    "plain, flat",
+    [("train.yaml", "train_flatline.yaml"), ("train_rmse_gain_cost_2_wide_gyro.yaml", "train_rmse_gain_cost_2_wide_gyro_flatline.yaml")],
+)
+def test_flatline_envs_differ_from_theirs_only_in_the_check(plain, flat):
+    """The twenty-first pass's envs: the plain env with filter.flatline_samples 5, nothing else."""
+    a = env_config_from(os.path.join(CONFIG_DIR, "scenarios", plain))
+    b = env_config_from(os.path.join(CONFIG_DIR, "scenarios", flat))
+    assert a.filter.flatline_samples == 0 and b.filter.flatline_samples == 5
+    assert dataclasses.replace(a, filter=dataclasses.replace(a.filter, flatline_samples=5)) == b

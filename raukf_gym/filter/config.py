@@ -184,6 +184,13 @@ class FilterConfig:
     alpha: float = param(0.01, lo=0.0, lo_open=True, hi=1.0, hi_open=True, doc="fault-test significance (eq. 10)")
     mu: int = param(15, lo=1, hi=10000, doc="R-adaptation moving-window length (eq. 5)")
     mu_max: int = param(64, lo=1, hi=10000, doc="innovation buffer size: the largest mu allowed at run time")
+    flatline_samples: int = param(
+        0,
+        lo=0,
+        hi=1000,
+        doc="beyond the paper: drop a magnetometer sample (as a NaN one) when one of its axes equals that axis of each of the previous this many "
+        "samples, exactly: a stuck or zeroed output, which a noisy live axis never gives (0, the paper: no such check)",
+    )
     oracle_q_mb_nT2: float = param(1e-6, lo=0.0, lo_open=True, hi=1e6, doc="[nT^2] the oracle's tiny Q_mb")
     process_fault: ProcessFaultConfig = param(default_factory=ProcessFaultConfig)
 

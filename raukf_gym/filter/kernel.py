@@ -91,7 +91,8 @@ CNT_Q_STEPS = 6  # Q-adaptation steps
 CNT_R_SCALED = 7  # steps with R scaled (R-adaptation active and fault detected)
 # CNT_PF_FIRED = 8, CNT_PF_BUMPS = 9, CNT_PF_LOCKED = 10: process_fault's counters
 CNT_Q_CEILING = 11  # diagonal entries of Q held at their ceiling q_max_ratio x Q0 (entries, not steps)
-N_COUNTERS = 12
+CNT_FLATLINE = 12  # samples dropped by the flat-line check (an axis repeating its value exactly; also counted as skipped)
+N_COUNTERS = 13
 assert (CNT_PF_FIRED, CNT_PF_BUMPS, CNT_PF_LOCKED) == (8, 9, 10)
 
 # stats[b, :] (per call; what the environment observes and rewards)
@@ -293,7 +294,7 @@ FilterState = namedtuple("FilterState", "q_hat beta bm P Q innov_buf innov_count
 FilterSettings = namedtuple("FilterSettings", "traj_idx q_adapt r_adapt gamma q_max_ratio chi2_threshold mu R pf_param")
 #: fixed for a call: sigma-point spread lambda, sample time [s], the nominal Q0's diagonal, Q
 #: floors, log-error floor [deg], the process-fault constants
-FilterConstants = namedtuple("FilterConstants", "lam dt q_nominal q_floor err_floor_deg pf_const")
+FilterConstants = namedtuple("FilterConstants", "lam dt q_nominal q_floor err_floor_deg pf_const flatline_samples")
 #: the trajectories the filters read, and their truth (first dimension 0: no truth)
 Trajectories = namedtuple("Trajectories", "gyro mag b_ref q_true beta_true bm_true")
 
@@ -744,6 +745,25 @@ def _scratch(lam):
             qh, q0p, dq, qa, qb, qrot0, qnew, qt, dp, rate, tmp3, C3, Lr, w3, w33, terms, pfo, Wv)
 
 
+@njit(cache=True, inline="always")
+def _flat_line(mag_t, k1, n_repeat):
+    """Whether some axis of sample ``k1`` equals, exactly, that axis of each of the ``n_repeat``
+    samples before it. A live magnetometer's noise never repeats a float value; a stuck output
+    holds one and a zeroed output holds 0. The measurement alone decides, never truth."""
+    if k1 < n_repeat:
+        return False
+    for i in range(3):
+        v = mag_t[k1, i]
+        same = True
+        for j in range(1, n_repeat + 1):
+            if mag_t[k1 - j, i] != v:  # NaN never equals: a dropped sample breaks the run
+                same = False
+                break
+        if same:
+            return True
+    return False
+
+
 @njit(cache=True, nogil=True, _nrt=False)
 def _run_filter(b, st, se, cn, tr, n_steps, stats_b, rec_b, scr):
     """Filter b of the batch over up to ``n_steps`` samples: propagate (1-4), fault test (5-6),
@@ -780,6 +800,9 @@ def _run_filter(b, st, se, cn, tr, n_steps, stats_b, rec_b, scr):
             r_scale[i] = 1.0
             e[i] = np.nan
         have_meas = np.isfinite(y[0]) and np.isfinite(y[1]) and np.isfinite(y[2])
+        if have_meas and cn.flatline_samples > 0 and _flat_line(mag_t, k1, cn.flatline_samples):
+            have_meas = False  # a stuck or zeroed axis: the sample is dropped, as a NaN one
+            counters[b, CNT_FLATLINE] += 1
         nis, fault, r_mag = np.nan, False, np.nan
         if ok and have_meas:  # a dropped sample keeps the prediction
             _predicted_measurement(qs, chi, Wv, Dw, bref, ys, ym, DY, Pyy, Pxy)
@@ -841,7 +864,9 @@ def run_batch(st, se, cn, tr, n_steps, stats, rec):
     ``cn`` (:data:`FilterConstants`): lam (sigma-point spread lambda), dt [s], q_nominal (9,) the
     diagonal of the nominal Q0 (the ceilings' unit), q_floor (3,) floors of
     the diagonal Q blocks [rad^2, (rad/s)^2, nT^2], err_floor_deg (errors below it count as it in the
-    log-error statistic), pf_const (N_PF_CONST,) (:mod:`raukf_gym.filter.process_fault`).
+    log-error statistic), pf_const (N_PF_CONST,) (:mod:`raukf_gym.filter.process_fault`),
+    flatline_samples (a sample with an axis equal to that axis of the previous this many samples is
+    dropped; 0: no such check).
     ``tr`` (:data:`Trajectories`, T trajectories of N intervals): gyro (T, N, 3) [rad/s] over
     [t_k, t_k+1], mag (T, N+1, 3) [nT] at t_k (NaN = dropped), b_ref (T, N+1, 3) [nT] reference field
     in I; truth for stats and records (first dimension 0 to skip): q_true (T, N+1, 4),

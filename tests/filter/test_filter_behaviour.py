@@ -6,11 +6,13 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import short_scenario
 
 from raukf_gym.filter import kernel as K
 from raukf_gym.filter.batch import BatchFilter
 from raukf_gym.filter.config import FilterConfig, InitialCovarianceConfig, analytic_q
 from raukf_gym.metrics import nees_band_fraction
+from raukf_gym.sim.faults import FaultConfig
 from raukf_gym.sim.scenario import InitialErrorConfig, MagnetometerConfig, ScenarioConfig
 from raukf_gym.sim.trajectory import generate_batch
 
@@ -214,3 +216,56 @@ def test_records_hold_the_committed_estimate_whose_angle_to_the_truth_is_the_err
     np.testing.assert_array_equal(q[:, -1], bf.q_hat)
     q_true = traj.q_BI_true[:, 1 : 1 + out.rec.shape[1]]  # record k: the sample after k steps
     np.testing.assert_allclose(attitude_difference_deg(q, q_true), out.rec[:, :, K.REC_ERR], atol=1e-6)
+
+
+def _run_raukf(traj, sc, cfg):
+    bf = BatchFilter(traj.n_traj, cfg, sc.dt_s)
+    bf.reset(slice(None), traj.q_BI_est0, "raukf")
+    return bf, bf.run(traj, sc.n_steps, record=True)
+
+
+def test_flat_line_check_drops_exactly_the_repeated_samples(short_traj, filter_cfg):
+    """A stuck axis (filter 0) and a zeroed axis (filter 1) with ``flatline_samples = 5``: the
+    filter runs exactly as one that was given NaN for every sample that repeats its axis's value
+    of the five samples before it (the first five of each fault still get through), and counts them.
+    Filter 2 (healthy) and every filter with the check off run as before: live noise never repeats."""
+    sc, traj = short_traj
+    n_repeat = 5
+    mag = traj.mag_nT.copy()
+    mag[0, 500:800, 0] = mag[0, 500, 0]  # stuck: holds its value at the onset (sim.faults, mag_stuck)
+    mag[1, 1200:1300, 2] = 0.0  # zeroed (mag_zero)
+    faulty = dataclasses.replace(traj, mag_nT=mag)
+    dropped = mag.copy()
+    dropped[0, 500 + n_repeat : 800] = np.nan
+    dropped[1, 1200 + n_repeat : 1300] = np.nan
+    by_hand = dataclasses.replace(traj, mag_nT=dropped)
+    check = dataclasses.replace(filter_cfg, flatline_samples=n_repeat)
+
+    bf, out = _run_raukf(faulty, sc, check)
+    bf_nan, out_nan = _run_raukf(by_hand, sc, filter_cfg)
+    np.testing.assert_array_equal(out.rec, out_nan.rec)
+    np.testing.assert_array_equal(bf.q_hat, bf_nan.q_hat)
+    assert list(bf.counters[:, K.CNT_FLATLINE]) == [300 - n_repeat, 100 - n_repeat, 0]
+    np.testing.assert_array_equal(bf.counters[:, K.CNT_SKIPPED], bf_nan.counters[:, K.CNT_SKIPPED])
+
+    bf_off, out_off = _run_raukf(faulty, sc, filter_cfg)  # the check off: the faulty samples are used
+    assert list(bf_off.counters[:, K.CNT_FLATLINE]) == [0, 0, 0]
+    assert not np.array_equal(out_off.rec[0], out.rec[0]) and not np.array_equal(out_off.rec[1], out.rec[1])
+    _, out_healthy = _run_raukf(traj, sc, check)
+    _, out_plain = _run_raukf(traj, sc, filter_cfg)
+    np.testing.assert_array_equal(out_healthy.rec, out_plain.rec)
+    np.testing.assert_array_equal(out.rec[2], out_plain.rec[2])
+
+
+def test_flat_line_check_catches_the_simulated_stuck_and_zeroed_faults(filter_cfg):
+    """The sim's ``mag_stuck`` and ``mag_zero`` (one axis each, 200 s) give the check exact repeats:
+    every sample of the fault after its first ``flatline_samples`` is dropped, and none outside it."""
+    n_repeat = 5
+    for kind in ("mag_stuck", "mag_zero"):
+        fault = FaultConfig(kind=kind, axis="y", t_start_s=1000.0, duration_s=200.0)
+        sc = short_scenario(2000.0, [fault])
+        traj = generate_batch(sc, [31])
+        bf, _ = _run_raukf(traj, sc, dataclasses.replace(filter_cfg, flatline_samples=n_repeat))
+        in_fault = int(fault.window(traj.t_s[0]).sum())
+        assert in_fault == 200
+        assert bf.counters[0, K.CNT_FLATLINE] == in_fault - n_repeat, kind
