@@ -6,7 +6,9 @@ Reads the ``## Targets`` table of every ``results/*/summary.md`` (the campaigns 
 independent draws per scenario; ``results/evaluation_history/`` holds older env versions and is
 left out) and writes one row per learned policy: the suite and its seeds, the suite mean against
 the best constant with its paired p, the worst scenario against the best constant, and which of
-the four targets passed. Nothing is recomputed: each cell is the campaign's own ``summary.md``.
+the four targets passed. Where a campaign also runs a second static setting (``constant:...``), a
+candidate passes the 0.85 x and the per-scenario target only if it passes them against both.
+Nothing is recomputed: each cell is the campaign's own ``summary.md``.
 """
 
 from __future__ import annotations
@@ -27,6 +29,12 @@ TARGETS = {
     "constant": "suite mean RMSE, IQM over training runs, <= 0.85 x best_constant",
     "per_scenario": "no scenario more than 5 % worse than best_constant",
     "fw_paper": "never worse than paper on the fault-window maximum",
+}
+#: the same two targets against a second static setting of the campaign (``constant:...``, e.g. a
+#: constant re-tuned in the suite's filter): a candidate passes a target only against both
+SECOND_CONSTANT = {
+    "constant": "suite mean RMSE, IQM over training runs, <= 0.85 x constant:",
+    "per_scenario": "no scenario more than 5 % worse than constant:",
 }
 _MADE = re.compile(r"Made by `([^`]*)`.*?\((\d{4}-\d{2}-\d{2})\)")
 _RATIO = re.compile(r"ratio ([\d.]+) \(CI of the IQM ([\d.e+-]+)-([\d.e+-]+)\), Wilcoxon p = ([\d.e+-]+) over (\d+) paired episodes, (\d+) training run")
@@ -65,9 +73,14 @@ def parse_summary(path: str) -> list[dict]:
             continue
         label, target, verdict, measured = cells
         key = next((k for k, t in TARGETS.items() if target.startswith(t)), None)
-        if key is None:
+        second = next((k for k, t in SECOND_CONSTANT.items() if target.startswith(t)), None)
+        if key is None and second is None:
             continue
         row = rows.setdefault(label, {"label": label})
+        if second is not None:
+            seen = row.setdefault("second", {})
+            seen[second] = seen.get(second, "PASS") if verdict == "PASS" else "FAIL"  # every second constant must pass
+            continue
         row[key] = verdict
         if key == "constant" and (m := _RATIO.search(measured)):
             row |= {"ratio": float(m.group(1)), "p": m.group(4), "episodes": int(m.group(5)), "runs": int(m.group(6))}
@@ -78,6 +91,9 @@ def parse_summary(path: str) -> list[dict]:
     script = re.match(r"python (benchmarks/\S+\.py)", command)
     out = []
     for label, row in rows.items():
+        for key, verdict in row.get("second", {}).items():
+            if verdict == "FAIL":
+                row[key] = "FAIL"
         if label.startswith("learned:"):
             spec = label.partition(":")[2]
         elif len(models) == 1:
@@ -109,6 +125,9 @@ def table(rows: list[dict]) -> list[str]:
     for r in sorted(rows, key=lambda r: (r["date"], r["campaign"], r["policy"])):
         passed = [k for k in TARGETS if r.get(k) == "PASS"]
         verdict = "**all four**" if len(passed) == len(TARGETS) else f"{len(passed)} of {len(TARGETS)}"
+        failed_second = [k for k, v in r.get("second", {}).items() if v == "FAIL"]
+        if failed_second:
+            verdict += f" (fails {' and '.join('the 0.85 x' if k == 'constant' else 'the per-scenario' for k in failed_second)} target against the second constant)"
         body.append(
             f"| `{r['campaign']}` | {r['date']} | `{r['suite']}`, {r['seeds']} | {r['role']} | `{r['policy']}` | {r.get('runs', '')} | "
             f"{r['ratio']:.3f} (p = {r['p']}) | {r.get('worst', '')} | {r.get('above', '')} | {verdict} |"
@@ -141,7 +160,8 @@ def main() -> None:
         f"learned policies in {len({r['campaign'] for r in rows})} campaigns; {n_all} pass all four targets on the seeds of their "
         "campaign). Nothing is recomputed: each cell is its campaign's summary. Targets: the suite mean (IQM over training runs) at "
         "most 0.6 x paper and 0.85 x the best constant, each with paired p < 0.01; no scenario more than 5 % worse than the best "
-        "constant (RMSE and fault-window maximum); never worse than paper on the fault-window maximum. Which suite may decide what is "
+        "constant (RMSE and fault-window maximum), and against a second constant too where the campaign runs one (`constant:...`); "
+        "never worse than paper on the fault-window maximum. Which suite may decide what is "
         "in `results/README.md`: `validation.yaml` (the selection seeds) chose and rejected candidates, the holdouts "
         "(`validation_holdout*.yaml`) decided between candidates on seeds selection never scored, and `test.yaml` "
         "(`evaluation/`) was run once on the final policies. A candidate that passes on the seeds that chose it and fails on the "

@@ -37,7 +37,8 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
     test_4500000 = load_suite(os.path.join(REPO, "configs", "scenarios", "test_4500000.yaml"))
     assert flat.scenarios == val.scenarios and flat.all_seeds(50) == val.all_seeds(50) and flat.env_config.endswith("train_flatline.yaml")
     assert holdout_5.scenarios == holdout.scenarios and holdout_5.env_config == flat.env_config
-    assert test_flat.scenarios == test_4500000.scenarios == test.scenarios and test_flat.all_seeds() == test_4500000.all_seeds() and test_flat.env_config == flat.env_config
+    assert test_flat.scenarios == test_4500000.scenarios == test.scenarios and test_flat.all_seeds() == test_4500000.all_seeds()
+    assert test_flat.env_config == flat.env_config
     reset_3 = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_holdout_3_lost_reset.yaml"))  # the third holdout with the reset (the eighth pass)
     assert reset_3.scenarios == holdout.scenarios and reset_3.all_seeds() == holdout_3.all_seeds() and reset_3.env_config == reset.env_config
     val_reset = load_suite(os.path.join(REPO, "configs", "scenarios", "validation_lost_reset.yaml"))  # the selection episodes of runs/ppo_lost_reset
@@ -67,7 +68,8 @@ def test_validation_and_test_suites_share_scenarios_and_no_seed():
         "training env streams": range(0, 1000),
     }
     assert len(val.all_seeds()) == len(test.all_seeds()) == len(test.scenarios) * test.seeds  # independent draws per scenario
-    assert len(holdout.all_seeds()) == len(holdout_2.all_seeds()) == len(holdout_3.all_seeds()) == len(holdout_4.all_seeds()) == len(holdout_5.all_seeds()) == len(holdout.scenarios) * 50
+    assert len(holdout_5.all_seeds()) == len(holdout.scenarios) * 50
+    assert len(holdout.all_seeds()) == len(holdout_2.all_seeds()) == len(holdout_3.all_seeds()) == len(holdout_4.all_seeds()) == len(holdout.scenarios) * 50
     names = list(ranges)
     for i, a in enumerate(names):
         for b in names[i + 1 :]:
