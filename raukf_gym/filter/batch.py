@@ -310,5 +310,7 @@ class BatchFilter:
                 self.traj_idx[c], self.q_adapt[c], self.r_adapt[c], self.gamma[c], self.q_max_ratio[c], self.chi2_threshold[c], self.mu[c], self.R[c], self.pf_param[c]
             )
             bundles = self._bundles[(lo, hi)] = (state, settings)
-        consts = K.FilterConstants(float(self.cfg.sigma_point_lambda), self.dt_s, self.q_nominal, self.q_floor, float(self.err_floor_deg), self.pf_const, int(self.cfg.flatline_samples))
+        consts = K.FilterConstants(
+            float(self.cfg.sigma_point_lambda), self.dt_s, self.q_nominal, self.q_floor, float(self.err_floor_deg), self.pf_const, int(self.cfg.flatline_samples)
+        )
         return K.run_batch(bundles[0], bundles[1], consts, data, n_steps, stats[lo:hi], rec[lo:hi])
