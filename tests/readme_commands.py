@@ -57,6 +57,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/rollout_veto.py": ["--quick"],
         "benchmarks/onset_detections.py": ["--quick"],
         "benchmarks/perf_single_axis.py": ["--quick"],
+        "benchmarks/flatline.py": ["--quick"],
         "benchmarks/candidates.py": [],
     }
     if cmd in scripts:

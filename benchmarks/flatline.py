@@ -1,0 +1,170 @@
+"""The filter's flat-line check (``filter.flatline_samples``) on the best constant and on the
+guarded constant (``best_constant,nis_jump=6.3``), off and on, on development seeds only: the seed
+sets A-D of ``benchmarks/jump_guard.py`` (the validation suite's scenarios on 7,000,000 and
+7,200,000 + 1000 k + i; a magnetometer fault or a trained gyro fault in every episode on 7,311,000
+and 7,300,000 + 1000 k + i), then its speed.
+
+    python benchmarks/flatline.py    # -> results/flatline.md (about 3 minutes on 2 cores)
+
+With ``flatline_samples`` N > 0 the filter drops a magnetometer sample (as a NaN one) when one of
+its axes equals, exactly, that axis of each of the N samples before it: a stuck or zeroed output
+(``mag_stuck``, ``mag_zero``). A live axis's noise never repeats a float value, so every other
+episode runs bit for bit as without the check. Tables: per policy and setting, the suite mean RMSE
+and its ratio to the constant without the check, per scenario the mean RMSE / the constant's and
+the mean fault-window maximum / the constant's, then the share of samples the check dropped; the
+episodes with a process-fault detection within ``ONSET_S`` of a stuck or zeroed axis's onset (the
+detector taking it for a gyro-bias step, ``results/onset_detections.md``); and filter speed with
+the check off and on. No suite's seeds: the twenty-first pass of issue 11 chose N = 5 here and
+decided on the validation suite (results/README.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import os
+import platform
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+import numpy as np  # noqa: E402
+
+from benchmarks.campaign_args import ratio_rows  # noqa: E402
+from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
+
+N_REPEAT = 5  # the shipped *_flatline envs' filter.flatline_samples
+POLICIES = {"constant": "best_constant", "guarded constant": "best_constant,nis_jump=6.3"}
+ONSET_S = 300.0  # [s] a process-fault detection this soon after a stuck or zeroed axis's start counts as taken at its onset
+FLAT_KINDS = ("mag_stuck", "mag_zero")
+SPEED_REPEATS = 5
+
+
+def label(policy: str, n_repeat: int) -> str:
+    return policy if n_repeat == 0 else f"{policy}, check on"
+
+
+def run_cell(policy: str, n_repeat: int, scenario: str, n_seeds: int, base_seed: int, extra: bool) -> dict:
+    """One policy with ``flatline_samples = n_repeat`` on one scenario's first ``n_seeds`` seeds."""
+    from raukf_gym.evaluation import env_config_from, policy_from_spec, resolve_input, run_episodes, run_metrics, scenario_draw, scenario_env_config
+    from raukf_gym.filter import kernel as K
+
+    suite = suite_for(base_seed, extra)
+    sc = next(s for s in suite.scenarios if s.name == scenario)
+    base = env_config_from(resolve_input(suite.env_config))
+    base = dataclasses.replace(base, filter=dataclasses.replace(base.filter, flatline_samples=n_repeat))
+    cfg = scenario_env_config(suite, sc, base)
+    core, recs = run_episodes(cfg, policy_from_spec(POLICIES[policy], cfg), suite.scenario_seeds(scenario, n_seeds), scenario_draw(cfg, sc.faults))
+    rows = run_metrics(sc, core, recs)
+    dt = cfg.scenario.dt_s
+    onsets = []  # (kind, detected within ONSET_S) per stuck or zeroed axis
+    for i, rec in enumerate(recs):
+        for f in core.scenarios[i].faults:
+            if f.kind in FLAT_KINDS:
+                k0 = max(int(round(f.t_start_s / dt)) - 1, 0)  # record row k holds sample k + 1
+                onsets.append((f.kind, bool(np.nansum(rec[k0 : k0 + int(ONSET_S / dt), K.REC_PF_FIRED] > 0.5) > 0)))
+    return {
+        "label": label(policy, n_repeat),
+        "scenario": scenario,
+        "rmse": [float(r["attitude_rmse_deg"]) for r in rows],
+        "fw_max": [float(r["fault_window_max_deg"]) for r in rows],
+        "on": float(core.bf.counters[:, K.CNT_FLATLINE].sum() / (core.n_samples * len(recs))),
+        "onsets": onsets,
+    }
+
+
+def speed(quick: bool) -> list[str]:
+    """M filter-steps/s of ``raukf_pf`` filters on healthy trajectories, the check off and on."""
+    from raukf_gym.filter.batch import BatchFilter
+    from raukf_gym.filter.config import FilterConfig
+    from raukf_gym.sim.scenario import ScenarioConfig
+    from raukf_gym.sim.trajectory import generate_batch
+
+    n_filters, duration_s = (8, 200.0) if quick else (256, 3000.0)
+    sc = dataclasses.replace(ScenarioConfig(), duration_s=duration_s)
+    traj = generate_batch([sc] * n_filters, list(range(n_filters)))
+    filters = {n: BatchFilter(n_filters, FilterConfig(flatline_samples=n), sc.dt_s) for n in (0, N_REPEAT)}
+    best = dict.fromkeys(filters, float("inf"))
+    for rep in range(SPEED_REPEATS + 1):  # the first round compiles and warms up
+        for n, bf in filters.items():
+            bf.reset(slice(None), traj.q_BI_est0, "raukf_pf")
+            t0 = time.perf_counter()
+            bf.run(traj, sc.n_steps, record=False)
+            if rep:
+                best[n] = min(best[n], time.perf_counter() - t0)
+    rate = {n: n_filters * sc.n_steps / best[n] / 1e6 for n in filters}
+    return [
+        f"{n_filters} `raukf_pf` filters on healthy trajectories, a {duration_s:g}-s run in one call, best of {SPEED_REPEATS} after a warm-up, "
+        f"the two settings alternating; {platform.processor() or platform.machine()}, {os.cpu_count()} cores.",
+        "",
+        "| `flatline_samples` | M filter-steps/s | x off |",
+        "|---|---|---|",
+        *[f"| {n}{' (off, shipped)' if n == 0 else ''} | {rate[n]:.3f} | {rate[n] / rate[0]:.3f} |" for n in filters],
+    ]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default=os.path.join(REPO, "results", "flatline.md"))
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 seeds of two scenarios of the first seed set, a short speed run; not the benchmark")
+    args = ap.parse_args()
+    if args.workers < 1:
+        ap.exit(2, f"error: --workers {args.workers}: at least 1\n")
+    if os.path.isdir(args.out):
+        ap.exit(2, f"error: --out {args.out}: a folder; give a file\n")
+    os.environ.setdefault("RAUKF_GYM_THREADS", "1")
+    from raukf_gym.atomic import write_text_atomic
+
+    seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
+    labels = [label(p, n) for p, n in itertools.product(POLICIES, (0, N_REPEAT))]
+    t0 = time.perf_counter()
+    sections, onset_rows = [], []
+    with ProcessPoolExecutor(args.workers) as pool:
+        for name, n, base, extra in seed_sets:
+            scenarios = [s.name for s in suite_for(base, extra).scenarios]
+            if args.quick:
+                scenarios = ["paper_nominal", "unseen_dropout_and_zero"]
+            futs = [pool.submit(run_cell, p, k, sc, n, base, extra) for p, k, sc in itertools.product(POLICIES, (0, N_REPEAT), scenarios)]
+            res = [f.result() for f in futs]
+            by = {(r["label"], r["scenario"]): r for r in res}
+            head = ["| policy | suite mean [deg] (x constant) | " + " | ".join(f"`{sc}`" for sc in scenarios) + " |", "|" + "---|" * (2 + len(scenarios))]
+            sections += ["", f"## Seed set {name}, {n} seeds per scenario", "", *head, *ratio_rows(by, labels, scenarios, on_digits=4)]
+            for lab in labels:
+                hits = [hit for r in res if r["label"] == lab for _, hit in r["onsets"]]
+                kinds = sorted({k for r in res if r["label"] == lab for k, _ in r["onsets"]})
+                onset_rows.append(f"| {name.split(':')[0]} | {lab} | {', '.join(kinds) or '-'} | {sum(hits)} of {len(hits)} |")
+    el = time.perf_counter() - t0
+    cmd = "python benchmarks/flatline.py" + (" --quick" if args.quick else "")
+    cmd += f" --out {os.path.relpath(args.out, REPO)}" if args.out != ap.get_default("out") else ""
+    lines = [
+        "# The flat-line check on the constant and on the guarded constant (development seeds)",
+        "",
+        f"Made by `{cmd}` on {time.strftime('%Y-%m-%d')} in {el:.0f} s. `filter.flatline_samples` {N_REPEAT} (check on) against 0 (off, the "
+        "shipped filter), on the best constant (`results/tuning/best_constant.json`) and on it with the NIS-jump guard (`,nis_jump=6.3`). "
+        "Cells: the mean RMSE / the constant's without the check, then the mean fault-window maximum / its where the scenario has a fault, "
+        "then the share of samples the check dropped. Development seeds only, in no suite (the seed sets of `results/jump_guard.md`).",
+        *sections,
+        "",
+        f"## Process-fault detections within {ONSET_S:g} s of a stuck or zeroed axis's onset",
+        "",
+        "Episodes with such an axis, and how many of them had a detection that soon (the detector taking the onset for a gyro-bias step).",
+        "",
+        "| seed set | policy | fault kinds | episodes with an onset detection |",
+        "|---|---|---|---|",
+        *onset_rows,
+        "",
+        "## Speed",
+        "",
+        *speed(args.quick),
+    ]
+    write_text_atomic(args.out, "\n".join(lines) + "\n")
+    print(f"wrote {args.out} ({el:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
