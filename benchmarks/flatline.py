@@ -79,31 +79,18 @@ def run_cell(policy: str, n_repeat: int, scenario: str, n_seeds: int, base_seed:
 
 def speed(quick: bool) -> list[str]:
     """M filter-steps/s of ``raukf_pf`` filters on healthy trajectories, the check off and on."""
-    from raukf_gym.filter.batch import BatchFilter
+    from benchmarks.filter_timing import filter_rates
     from raukf_gym.filter.config import FilterConfig
-    from raukf_gym.sim.scenario import ScenarioConfig
-    from raukf_gym.sim.trajectory import generate_batch
 
     n_filters, duration_s = (8, 200.0) if quick else (256, 3000.0)
-    sc = dataclasses.replace(ScenarioConfig(), duration_s=duration_s)
-    traj = generate_batch([sc] * n_filters, list(range(n_filters)))
-    filters = {n: BatchFilter(n_filters, FilterConfig(flatline_samples=n), sc.dt_s) for n in (0, N_REPEAT)}
-    best = dict.fromkeys(filters, float("inf"))
-    for rep in range(SPEED_REPEATS + 1):  # the first round compiles and warms up
-        for n, bf in filters.items():
-            bf.reset(slice(None), traj.q_BI_est0, "raukf_pf")
-            t0 = time.perf_counter()
-            bf.run(traj, sc.n_steps, record=False)
-            if rep:
-                best[n] = min(best[n], time.perf_counter() - t0)
-    rate = {n: n_filters * sc.n_steps / best[n] / 1e6 for n in filters}
+    rate = filter_rates({n: FilterConfig(flatline_samples=n) for n in (0, N_REPEAT)}, n_filters, duration_s, SPEED_REPEATS)
     return [
         f"{n_filters} `raukf_pf` filters on healthy trajectories, a {duration_s:g}-s run in one call, best of {SPEED_REPEATS} after a warm-up, "
         f"the two settings alternating; {platform.processor() or platform.machine()}, {os.cpu_count()} cores.",
         "",
         "| `flatline_samples` | M filter-steps/s | x off |",
         "|---|---|---|",
-        *[f"| {n}{' (off, shipped)' if n == 0 else ''} | {rate[n]:.3f} | {rate[n] / rate[0]:.3f} |" for n in filters],
+        *[f"| {n}{' (off, shipped)' if n == 0 else ''} | {rate[n]:.3f} | {rate[n] / rate[0]:.3f} |" for n in rate],
     ]
 
 

@@ -12,7 +12,6 @@ every window (``raukf_gym/filter/process_fault.py``).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import platform
 import sys
@@ -21,10 +20,8 @@ import time
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from raukf_gym.filter.batch import BatchFilter  # noqa: E402
+from benchmarks.filter_timing import filter_rates  # noqa: E402
 from raukf_gym.filter.config import FilterConfig, ProcessFaultConfig  # noqa: E402
-from raukf_gym.sim.scenario import ScenarioConfig  # noqa: E402
-from raukf_gym.sim.trajectory import generate_batch  # noqa: E402
 
 REPEATS = 5
 LEVELS = (0.0, 0.25)
@@ -38,19 +35,9 @@ def main() -> None:
     from raukf_gym.atomic import write_text_atomic
 
     n_filters, duration_s = (8, 200.0) if args.quick else (256, 3000.0)
-    sc = dataclasses.replace(ScenarioConfig(), duration_s=duration_s)
-    traj = generate_batch([sc] * n_filters, list(range(n_filters)))
     start_s = min(600.0, duration_s / 2)
-    filters = {level: BatchFilter(n_filters, FilterConfig(process_fault=ProcessFaultConfig(start_s=start_s, single_axis_level=level)), sc.dt_s) for level in LEVELS}
-    best = dict.fromkeys(LEVELS, float("inf"))
-    for rep in range(REPEATS + 1):  # the first round compiles and warms up
-        for level, bf in filters.items():
-            bf.reset(slice(None), traj.q_BI_est0, "raukf_pf")
-            t0 = time.perf_counter()
-            bf.run(traj, sc.n_steps, record=False)
-            if rep:
-                best[level] = min(best[level], time.perf_counter() - t0)
-    rate = {level: n_filters * sc.n_steps / best[level] / 1e6 for level in LEVELS}
+    configs = {level: FilterConfig(process_fault=ProcessFaultConfig(start_s=start_s, single_axis_level=level)) for level in LEVELS}
+    rate = filter_rates(configs, n_filters, duration_s, REPEATS)
     lines = [
         "# Filter speed with the single-axis isolation off and on",
         "",
