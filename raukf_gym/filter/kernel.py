@@ -293,7 +293,7 @@ FilterState = namedtuple("FilterState", "q_hat beta bm P Q innov_buf innov_count
 #: per-filter settings, may change between calls
 FilterSettings = namedtuple("FilterSettings", "traj_idx q_adapt r_adapt gamma q_max_ratio chi2_threshold mu R pf_param")
 #: fixed for a call: sigma-point spread lambda, sample time [s], the nominal Q0's diagonal, Q
-#: floors, log-error floor [deg], the process-fault constants
+#: floors, log-error floor [deg], the process-fault constants, the flat-line check's repeat count (0: off)
 FilterConstants = namedtuple("FilterConstants", "lam dt q_nominal q_floor err_floor_deg pf_const flatline_samples")
 #: the trajectories the filters read, and their truth (first dimension 0: no truth)
 Trajectories = namedtuple("Trajectories", "gyro mag b_ref q_true beta_true bm_true")
