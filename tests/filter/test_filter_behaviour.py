@@ -218,12 +218,6 @@ def test_records_hold_the_committed_estimate_whose_angle_to_the_truth_is_the_err
     np.testing.assert_allclose(attitude_difference_deg(q, q_true), out.rec[:, :, K.REC_ERR], atol=1e-6)
 
 
-def _run_raukf(traj, sc, cfg):
-    bf = BatchFilter(traj.n_traj, cfg, sc.dt_s)
-    bf.reset(slice(None), traj.q_BI_est0, "raukf")
-    return bf, bf.run(traj, sc.n_steps, record=True)
-
-
 def test_flat_line_check_drops_exactly_the_repeated_samples(short_traj, filter_cfg):
     """A stuck axis (filter 0) and a zeroed axis (filter 1) with ``flatline_samples = 5``: the
     filter runs exactly as one that was given NaN for every sample that repeats its axis's value
@@ -241,18 +235,18 @@ def test_flat_line_check_drops_exactly_the_repeated_samples(short_traj, filter_c
     by_hand = dataclasses.replace(traj, mag_nT=dropped)
     check = dataclasses.replace(filter_cfg, flatline_samples=n_repeat)
 
-    bf, out = _run_raukf(faulty, sc, check)
-    bf_nan, out_nan = _run_raukf(by_hand, sc, filter_cfg)
+    bf, out = _run(sc, check, faulty, "raukf")
+    bf_nan, out_nan = _run(sc, filter_cfg, by_hand, "raukf")
     np.testing.assert_array_equal(out.rec, out_nan.rec)
     np.testing.assert_array_equal(bf.q_hat, bf_nan.q_hat)
     assert list(bf.counters[:, K.CNT_FLATLINE]) == [300 - n_repeat, 100 - n_repeat, 0]
     np.testing.assert_array_equal(bf.counters[:, K.CNT_SKIPPED], bf_nan.counters[:, K.CNT_SKIPPED])
 
-    bf_off, out_off = _run_raukf(faulty, sc, filter_cfg)  # the check off: the faulty samples are used
+    bf_off, out_off = _run(sc, filter_cfg, faulty, "raukf")  # the check off: the faulty samples are used
     assert list(bf_off.counters[:, K.CNT_FLATLINE]) == [0, 0, 0]
     assert not np.array_equal(out_off.rec[0], out.rec[0]) and not np.array_equal(out_off.rec[1], out.rec[1])
-    _, out_healthy = _run_raukf(traj, sc, check)
-    _, out_plain = _run_raukf(traj, sc, filter_cfg)
+    _, out_healthy = _run(sc, check, traj, "raukf")
+    _, out_plain = _run(sc, filter_cfg, traj, "raukf")
     np.testing.assert_array_equal(out_healthy.rec, out_plain.rec)
     np.testing.assert_array_equal(out.rec[2], out_plain.rec[2])
 
@@ -265,7 +259,7 @@ def test_flat_line_check_catches_the_simulated_stuck_and_zeroed_faults(filter_cf
         fault = FaultConfig(kind=kind, axis="y", t_start_s=1000.0, duration_s=200.0)
         sc = short_scenario(2000.0, [fault])
         traj = generate_batch(sc, [31])
-        bf, _ = _run_raukf(traj, sc, dataclasses.replace(filter_cfg, flatline_samples=n_repeat))
+        bf, _ = _run(sc, dataclasses.replace(filter_cfg, flatline_samples=n_repeat), traj, "raukf")
         in_fault = int(fault.window(traj.t_s[0]).sum())
         assert in_fault == 200
         assert bf.counters[0, K.CNT_FLATLINE] == in_fault - n_repeat, kind
