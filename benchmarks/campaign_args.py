@@ -90,10 +90,11 @@ def check_campaign_episodes(runs_csv: str, policy: str, results: Iterable[tuple[
                 raise SystemExit(f"error: {what} on {scenario} seed {s} gives {v!r} deg, evaluate's runs.csv {want!r}; nothing written")
 
 
-def ratio_rows(by: dict, labels: Sequence[str], scenarios: Sequence[str], on_digits: int = 2) -> list[str]:
+def ratio_rows(by: dict, labels: Sequence[str], scenarios: Sequence[str], on_digits: int | None = 2) -> list[str]:
     """Markdown rows, one per label: the suite mean RMSE [deg] and its ratio to ``constant``'s,
     then per scenario the mean RMSE / the constant's, the mean fault-window maximum / the
-    constant's where the scenario has a fault, and the share of decisions the rule was on.
+    constant's where the scenario has a fault, and the share of decisions the rule was on (none
+    with ``on_digits`` None).
     ``by[(label, scenario)]`` holds ``rmse``, ``fw_max`` (per episode) and ``on``."""
     const_sum = sum(np.mean(by[("constant", sc)]["rmse"]) for sc in scenarios)
     rows = []
@@ -105,6 +106,6 @@ def ratio_rows(by: dict, labels: Sequence[str], scenarios: Sequence[str], on_dig
             cell = f"{np.mean(r['rmse']) / np.mean(c['rmse']):.3f}"
             if np.all(np.isfinite(c["fw_max"])):
                 cell += f", {np.mean(r['fw_max']) / np.mean(c['fw_max']):.3f}"
-            cells.append(cell + f"; on {r['on']:.{on_digits}f}")
+            cells.append(cell if on_digits is None else cell + f"; on {r['on']:.{on_digits}f}")
         rows.append("| " + " | ".join([lab, *cells]) + " |")
     return rows

@@ -2,9 +2,10 @@
 guarded constant (``best_constant,nis_jump=6.3``), off and on, on development seeds only: the seed
 sets A-D of ``benchmarks/jump_guard.py`` (the validation suite's scenarios on 7,000,000 and
 7,200,000 + 1000 k + i; a magnetometer fault or a trained gyro fault in every episode on 7,311,000
-and 7,300,000 + 1000 k + i), then its speed.
+and 7,300,000 + 1000 k + i); then, all with the check, the shipped and the re-tuned best constant
+(``results/tuning_flatline/``) and a cross-checked pair of the two; then its speed.
 
-    python benchmarks/flatline.py    # -> results/flatline.md (about 3 minutes on 2 cores)
+    python benchmarks/flatline.py    # -> results/flatline.md (about 5 minutes on 2 cores)
 
 With ``flatline_samples`` N > 0 the filter drops a magnetometer sample (as a NaN one) when one of
 its axes equals, exactly, that axis of each of the N samples before it: a stuck or zeroed output
@@ -13,8 +14,10 @@ episode runs bit for bit as without the check. Tables: per policy and setting, t
 and its ratio to the constant without the check, per scenario the mean RMSE / the constant's and
 the mean fault-window maximum / the constant's, then the share of samples the check dropped; the
 episodes with a process-fault detection within ``ONSET_S`` of a stuck or zeroed axis's onset (the
-detector taking it for a gyro-bias step, ``results/onset_detections.md``); and filter speed with
-the check off and on. No suite's seeds: the twenty-first pass of issue 11 chose N = 5 here and
+detector taking it for a gyro-bias step, ``results/onset_detections.md``); the two constants,
+the guarded constant and the pair (the re-tuned constant's filter first, the guarded shipped
+constant's second, :class:`raukf_gym.evaluation.CrossCheckedPair`) against each constant; and
+filter speed with the check off and on. No suite's seeds: the twenty-first pass of issue 11 chose N = 5 here and
 decided on the validation suite (results/README.md).
 """
 
@@ -42,6 +45,15 @@ POLICIES = {"constant": "best_constant", "guarded constant": "best_constant,nis_
 ONSET_S = 300.0  # [s] a process-fault detection this soon after a stuck or zeroed axis's start counts as taken at its onset
 FLAT_KINDS = ("mag_stuck", "mag_zero")
 SPEED_REPEATS = 5
+RETUNED = os.path.join(REPO, "results", "tuning_flatline", "best_constant.json")  # the constant re-tuned in the filter with the check
+#: the two-constants section, all in the filter with the check: label -> spec ("pair": CrossCheckedPair(re-tuned, guarded shipped))
+TWO_CONSTANTS = {
+    "constant": "best_constant",
+    "re-tuned constant": f"best_constant:{RETUNED}",
+    "guarded constant": "best_constant,nis_jump=6.3",
+    "pair: re-tuned first, guarded constant second": "pair",
+}
+PAIR_TOLERANCE_DEG = 0.2  # the twentieth pass's crosscheck_deg
 
 
 def label(policy: str, n_repeat: int) -> str:
@@ -77,6 +89,37 @@ def run_cell(policy: str, n_repeat: int, scenario: str, n_seeds: int, base_seed:
     }
 
 
+def run_two_constants(name: str, scenario: str, n_seeds: int, base_seed: int, extra: bool) -> dict:
+    """One policy of :data:`TWO_CONSTANTS` on one scenario's first ``n_seeds`` seeds, in the filter
+    with the check."""
+    from raukf_gym.evaluation import CrossCheckedPair, env_config_from, policy_from_spec, resolve_input, run_scenario
+
+    suite = suite_for(base_seed, extra)
+    sc = next(s for s in suite.scenarios if s.name == scenario)
+    base = env_config_from(resolve_input(suite.env_config))
+    base = dataclasses.replace(base, filter=dataclasses.replace(base.filter, flatline_samples=N_REPEAT))
+    spec = TWO_CONSTANTS[name]
+
+    def make(cfg):
+        if spec != "pair":
+            return policy_from_spec(spec, cfg)
+        return CrossCheckedPair(policy_from_spec(TWO_CONSTANTS["re-tuned constant"], cfg), policy_from_spec(TWO_CONSTANTS["guarded constant"], cfg), PAIR_TOLERANCE_DEG)
+
+    rows = run_scenario(suite, sc, make, name, suite.scenario_seeds(scenario, n_seeds), base=base)
+    return {"label": name, "scenario": scenario, "rmse": [r["attitude_rmse_deg"] for r in rows], "fw_max": [r["fault_window_max_deg"] for r in rows]}
+
+
+def two_constants_rows(res: list[dict], scenarios: list[str]) -> list[str]:
+    """The :data:`TWO_CONSTANTS` table against the shipped constant, then against the re-tuned one
+    (``ratio_rows`` reads its reference under the label ``constant``)."""
+    by = {(r["label"], r["scenario"]): r for r in res}
+    head = ["| policy, against | suite mean [deg] (x reference) | " + " | ".join(f"`{sc}`" for sc in scenarios) + " |", "|" + "---|" * (2 + len(scenarios))]
+    out = head + [row.replace("| ", "| against the shipped constant: ", 1) for row in ratio_rows(by, list(TWO_CONSTANTS), scenarios, on_digits=None)]
+    by_retuned = by | {("constant", sc): by[("re-tuned constant", sc)] for sc in scenarios} | {("shipped constant", sc): by[("constant", sc)] for sc in scenarios}
+    labels = ["shipped constant", *[k for k in TWO_CONSTANTS if k != "constant"]]
+    return out + [row.replace("| ", "| against the re-tuned constant: ", 1) for row in ratio_rows(by_retuned, labels, scenarios, on_digits=None)]
+
+
 def speed(quick: bool) -> list[str]:
     """M filter-steps/s of ``raukf_pf`` filters on healthy trajectories, the check off and on."""
     from benchmarks.filter_timing import filter_rates
@@ -110,7 +153,7 @@ def main() -> None:
     seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
     labels = [label(p, n) for p, n in itertools.product(POLICIES, (0, N_REPEAT))]
     t0 = time.perf_counter()
-    sections, onset_rows = [], []
+    sections, onset_rows, pair_sections = [], [], []
     with ProcessPoolExecutor(args.workers) as pool:
         for name, n, base, extra in seed_sets:
             scenarios = [s.name for s in suite_for(base, extra).scenarios]
@@ -121,6 +164,8 @@ def main() -> None:
             by = {(r["label"], r["scenario"]): r for r in res}
             head = ["| policy | suite mean [deg] (x constant) | " + " | ".join(f"`{sc}`" for sc in scenarios) + " |", "|" + "---|" * (2 + len(scenarios))]
             sections += ["", f"## Seed set {name}, {n} seeds per scenario", "", *head, *ratio_rows(by, labels, scenarios, on_digits=4)]
+            futs = [pool.submit(run_two_constants, p, sc, n, base, extra) for p, sc in itertools.product(TWO_CONSTANTS, scenarios)]
+            pair_sections += ["", f"### Seed set {name}, {n} seeds per scenario", "", *two_constants_rows([f.result() for f in futs], scenarios)]
             for lab in labels:
                 hits = [hit for r in res if r["label"] == lab for _, hit in r["onsets"]]
                 kinds = sorted({k for r in res if r["label"] == lab for k, _ in r["onsets"]})
@@ -144,6 +189,14 @@ def main() -> None:
         "| seed set | policy | fault kinds | episodes with an onset detection |",
         "|---|---|---|---|",
         *onset_rows,
+        "",
+        "## Two best constants, and a cross-checked pair of them (the check on)",
+        "",
+        "The shipped constant and the one re-tuned in the filter with the check (`results/tuning_flatline/best_constant.json`), the guarded "
+        f"shipped constant, and a cross-checked pair (`evaluation.CrossCheckedPair`, {PAIR_TOLERANCE_DEG:g} deg) whose first filter is the "
+        "re-tuned constant and whose second the guarded shipped constant (no learner), every one in the filter with the check; cells as "
+        "above (no share), against the shipped constant and then against the re-tuned one (the twenty-first pass, results/README.md).",
+        *pair_sections,
         "",
         "## Speed",
         "",
