@@ -16,8 +16,9 @@ the mean fault-window maximum / the constant's, then the share of samples the ch
 episodes with a process-fault detection within ``ONSET_S`` of a stuck or zeroed axis's onset (the
 detector taking it for a gyro-bias step, ``results/onset_detections.md``); the two constants,
 the guarded constant and the pair (the re-tuned constant's filter first, the guarded shipped
-constant's second, :class:`raukf_gym.evaluation.CrossCheckedPair`) against each constant; and
-filter speed with the check off and on. No suite's seeds: the twenty-first pass of issue 11 chose N = 5 here and
+constant's second, :class:`raukf_gym.evaluation.CrossCheckedPair`) against each constant; the
+fourth holdout's zeroed-axis episode (``HOLDOUT_EPISODE``, the twentieth pass's loss); and filter
+speed with the check off and on. No suite's seeds: the twenty-first pass of issue 11 chose N = 5 here and
 decided on the validation suite (results/README.md).
 """
 
@@ -54,6 +55,8 @@ TWO_CONSTANTS = {
     "pair: re-tuned first, guarded constant second": "pair",
 }
 PAIR_TOLERANCE_DEG = 0.2  # the twentieth pass's crosscheck_deg
+#: the episode that lost the twentieth pass's fourth holdout (a zeroed axis the guard let through): suite, scenario, seed
+HOLDOUT_EPISODE = (os.path.join(REPO, "configs", "scenarios", "validation_holdout_4.yaml"), "unseen_dropout_and_zero", 1_507_719)
 
 
 def label(policy: str, n_repeat: int) -> str:
@@ -118,6 +121,22 @@ def two_constants_rows(res: list[dict], scenarios: list[str]) -> list[str]:
     by_retuned = by | {("constant", sc): by[("re-tuned constant", sc)] for sc in scenarios} | {("shipped constant", sc): by[("constant", sc)] for sc in scenarios}
     labels = ["shipped constant", *[k for k in TWO_CONSTANTS if k != "constant"]]
     return out + [row.replace("| ", "| against the re-tuned constant: ", 1) for row in ratio_rows(by_retuned, labels, scenarios, on_digits=None)]
+
+
+def holdout_episode_rows() -> list[str]:
+    """The constant and the guarded constant, the check off and on, on :data:`HOLDOUT_EPISODE`."""
+    from raukf_gym.evaluation import env_config_from, load_suite, policy_from_spec, resolve_input, run_scenario
+
+    path, scenario, seed = HOLDOUT_EPISODE
+    suite = load_suite(path)
+    sc = next(s for s in suite.scenarios if s.name == scenario)
+    plain = env_config_from(resolve_input(suite.env_config))
+    rows = ["| policy | RMSE [deg] | fault-window maximum [deg] |", "|---|---|---|"]
+    for policy, n_repeat in itertools.product(POLICIES, (0, N_REPEAT)):
+        base = dataclasses.replace(plain, filter=dataclasses.replace(plain.filter, flatline_samples=n_repeat))
+        (r,) = run_scenario(suite, sc, lambda cfg, spec=POLICIES[policy]: policy_from_spec(spec, cfg), policy, [seed], base=base)
+        rows.append(f"| {label(policy, n_repeat)} | {r['attitude_rmse_deg']:.4g} | {r['fault_window_max_deg']:.4g} |")
+    return rows
 
 
 def speed(quick: bool) -> list[str]:
@@ -189,6 +208,13 @@ def main() -> None:
         "| seed set | policy | fault kinds | episodes with an onset detection |",
         "|---|---|---|---|",
         *onset_rows,
+        "",
+        f"## The fourth holdout's episode {HOLDOUT_EPISODE[2]:,} (`{HOLDOUT_EPISODE[1]}`, a zeroed axis)",
+        "",
+        "The episode on which the twentieth pass's cross-checked pair lost the fourth holdout (results/README.md): the guard took the "
+        "threshold off on the zeroed axis's NIS jump.",
+        "",
+        *holdout_episode_rows(),
         "",
         "## Two best constants, and a cross-checked pair of them (the check on)",
         "",
