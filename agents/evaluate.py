@@ -20,8 +20,9 @@ intervals with the field magnitude healthy, :class:`raukf_gym.evaluation.JumpGua
 ``,nis_jump_locked=J`` instead the same guard whose trigger also needs the process-fault
 detector's measurement-fault lockout on in that interval; ``,crosscheck_deg=T`` after a ``model:``
 spec runs a second filter, ``best_constant`` with the spec's guard, on the same measurements and
-reports the learned filter's estimate while the two are within T deg, the second's otherwise,
-:class:`raukf_gym.evaluation.CrossCheckedPair`). ``model:DIR`` of a multi-seed training (``raukf-gym train --seeds``) is one
+reports the learned filter's estimate while the two are within T deg, the second's otherwise
+(with ``,select_window_s=W`` after it: the one whose innovations had the smaller mean square over
+the W s before), :class:`raukf_gym.evaluation.CrossCheckedPair`). ``model:DIR`` of a multi-seed training (``raukf-gym train --seeds``) is one
 policy with a run per training seed. Every spec is checked, and every model loaded, before any
 episode runs. Writes ``--out`` (default ``runs/evaluate__<time>``): ``runs.csv`` (one row per
 scenario, policy run and seed), ``summary.md`` / ``summary.json`` (mean, 95 % CI, paired

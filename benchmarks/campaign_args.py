@@ -51,22 +51,22 @@ def fail(message: str) -> None:
     raise SystemExit(2)
 
 
-def run_set_specs(inner: str) -> dict[int | None, str]:
+def run_set_specs(inner: str, flag: str = "--inner") -> dict[int | None, str]:
     """Training seed -> that run's spec (``model:RUN_DIR`` and ``inner``'s options as written) of
-    the training runs of ``inner`` (``model:RUN_SET[,option=value]``, a script's ``--inner``), in
+    the training runs of ``inner`` (``model:RUN_SET[,option=value]``, a script's ``--inner`` or ``flag``), in
     training-seed order; a ConfigError naming it when it is no such directory or holds no run."""
     from raukf_gym.evaluation import _run_seed, run_dirs_of, split_model_spec
     from raukf_gym.paths import resolve_input
     from raukf_gym.validation import ConfigError
 
     if not inner.startswith("model:"):
-        raise ConfigError(f"--inner {inner!r}: allowed model:RUN_SET[,option=value] (a multi-seed training)")
+        raise ConfigError(f"{flag} {inner!r}: allowed model:RUN_SET[,option=value] (a multi-seed training)")
     path, _, _ = split_model_spec(inner)
     if not os.path.isdir(resolve_input(path)):
-        raise ConfigError(f"--inner {inner!r}: {path}: no such run directory")
+        raise ConfigError(f"{flag} {inner!r}: {path}: no such run directory")
     runs = run_dirs_of(resolve_input(path))
     if not runs:
-        raise ConfigError(f"--inner {inner!r}: {path} holds no training run (no config.yaml)")
+        raise ConfigError(f"{flag} {inner!r}: {path} holds no training run (no config.yaml)")
     suffix = inner[6 + len(path) :]  # @best and the options, as written
     return {_run_seed(r): f"model:{r}{suffix}" for r in runs}
 

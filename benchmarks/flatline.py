@@ -112,15 +112,17 @@ def run_two_constants(name: str, scenario: str, n_seeds: int, base_seed: int, ex
     return {"label": name, "scenario": scenario, "rmse": [r["attitude_rmse_deg"] for r in rows], "fw_max": [r["fault_window_max_deg"] for r in rows]}
 
 
-def two_constants_rows(res: list[dict], scenarios: list[str]) -> list[str]:
-    """The :data:`TWO_CONSTANTS` table against the shipped constant, then against the re-tuned one
-    (``ratio_rows`` reads its reference under the label ``constant``)."""
+def two_constants_rows(res: list[dict], scenarios: list[str], labels: list[str] | None = None) -> list[str]:
+    """The table of ``labels`` (default :data:`TWO_CONSTANTS`; ``res`` holds ``constant``, the
+    shipped one, and ``re-tuned constant``) against the shipped constant, then against the
+    re-tuned one (``ratio_rows`` reads its reference under the label ``constant``)."""
+    labels = list(TWO_CONSTANTS) if labels is None else labels
     by = {(r["label"], r["scenario"]): r for r in res}
     head = ["| policy, against | suite mean [deg] (x reference) | " + " | ".join(f"`{sc}`" for sc in scenarios) + " |", "|" + "---|" * (2 + len(scenarios))]
-    out = head + [row.replace("| ", "| against the shipped constant: ", 1) for row in ratio_rows(by, list(TWO_CONSTANTS), scenarios, on_digits=None)]
+    out = head + [row.replace("| ", "| against the shipped constant: ", 1) for row in ratio_rows(by, labels, scenarios, on_digits=None)]
     by_retuned = by | {("constant", sc): by[("re-tuned constant", sc)] for sc in scenarios} | {("shipped constant", sc): by[("constant", sc)] for sc in scenarios}
-    labels = ["shipped constant", *[k for k in TWO_CONSTANTS if k != "constant"]]
-    return out + [row.replace("| ", "| against the re-tuned constant: ", 1) for row in ratio_rows(by_retuned, labels, scenarios, on_digits=None)]
+    labels_retuned = ["shipped constant" if k == "constant" else k for k in labels]
+    return out + [row.replace("| ", "| against the re-tuned constant: ", 1) for row in ratio_rows(by_retuned, labels_retuned, scenarios, on_digits=None)]
 
 
 def holdout_episode_rows() -> list[str]:

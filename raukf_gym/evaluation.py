@@ -486,14 +486,26 @@ class CrossCheckedPair(_OnPolicy):
     where they disagree, the reported estimate is the constant's, with its losses and no new ones.
     The error of the pair is at most the second filter's plus ``tolerance_deg`` at every sample
     (the triangle inequality of the rotation angle). A flight system runs both filters (twice the
-    filter cost) and compares their quaternions."""
+    filter cost) and compares their quaternions.
+
+    ``select_window_s`` W (``,select_window_s=W`` after ``crosscheck_deg``): where the two
+    disagree, the estimate is the one of the filter whose innovations (``REC_INNOV``, measured
+    minus predicted field) had the smaller mean square over the W s before the sample, not the
+    second's. Both filters see the same measurements, so the noise and any measurement fault add
+    the same to both; what differs is how well each predicted the field, i.e. its own estimate (the
+    residual-based choice of a multiple-model filter bank, here without weights). Why: a
+    cross-check tells that the two filters disagree, not which one is right (results/README.md, the
+    twenty-first pass); the bound above no longer holds with it."""
 
     option = "crosscheck_deg"
 
-    def __init__(self, first, second, tolerance_deg: float):
+    def __init__(self, first, second, tolerance_deg: float, select_window_s: float | None = None):
         self.first, self.second = first, second
         self.tolerance_deg = float(tolerance_deg)
+        self.select_window_s = None if select_window_s is None else float(select_window_s)
         self._wrap(first, self.tolerance_deg)  # its env and spaces are the learned filter's
+        if self.select_window_s is not None:
+            self.name += f",select_window_s={self.select_window_s:g}"
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         raise TypeError("a cross-checked pair is two filters, not one policy: run it with run_scenario, which runs both")
@@ -520,16 +532,37 @@ def nan_padded(rec: np.ndarray, n_samples: int) -> np.ndarray:
     return rec if rec.shape[0] >= n_samples else np.concatenate([rec, np.full((n_samples - rec.shape[0], K.N_REC), np.nan)])
 
 
-def cross_checked_records(rec_first: np.ndarray, rec_second: np.ndarray, tolerance_deg: float, n_samples: int) -> tuple[np.ndarray, float]:
+def trailing_mean_square(e: np.ndarray, window: int) -> np.ndarray:
+    """``(n, 3)`` innovations -> ``(n,)``: at sample k the mean of ``|e|^2`` over the samples
+    ``k - window .. k - 1`` that have one (the samples before k only; NaN where none has)."""
+    sq = np.sum(np.asarray(e, dtype=float) ** 2, axis=1)
+    ok = np.isfinite(sq)
+    total = np.concatenate([[0.0], np.cumsum(np.where(ok, sq, 0.0))])
+    count = np.concatenate([[0], np.cumsum(ok)])
+    k = np.arange(len(sq))
+    lo = np.maximum(k - int(window), 0)
+    n = count[k] - count[lo]
+    return np.where(n > 0, (total[k] - total[lo]) / np.maximum(n, 1), np.nan)
+
+
+def cross_checked_records(
+    rec_first: np.ndarray, rec_second: np.ndarray, tolerance_deg: float, n_samples: int, select_window: int | None = None
+) -> tuple[np.ndarray, float]:
     """The pair's records ``(n_samples, N_REC)``: each sample's row from the first filter where its
-    estimate (``REC_Q_HAT``) is within ``tolerance_deg`` of the second's, else from the second;
-    and the share of samples from the first. A run that stopped early (numerical divergence) has
-    no estimate for the rest of the episode: its rows there are NaN and the other's are taken
+    estimate (``REC_Q_HAT``) is within ``tolerance_deg`` of the second's, else from the second (or,
+    with ``select_window`` samples, else from the one whose innovations had the smaller mean square
+    over that many samples before it, :func:`trailing_mean_square`; the second where either has
+    none); and the share of samples from the first. A run that stopped early (numerical divergence)
+    has no estimate for the rest of the episode: its rows there are NaN and the other's are taken
     (both NaN: lost, as :func:`run_metrics` counts it)."""
     from raukf_gym.filter import kernel as K
 
     a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
     first = attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) <= tolerance_deg  # NaN: False
+    if select_window is not None:
+        ms_a = trailing_mean_square(a[:, K.REC_INNOV : K.REC_INNOV + 3], select_window)
+        ms_b = trailing_mean_square(b[:, K.REC_INNOV : K.REC_INNOV + 3], select_window)
+        first |= np.isfinite(a[:, K.REC_Q_HAT]) & (ms_a <= ms_b)  # NaN compares False: the second
     return np.where(first[:, None], a, b), float(np.mean(first)) if first.size else 0.0
 
 
@@ -544,11 +577,12 @@ MODEL_OPTIONS = {
     "nis_jump": (1.0, 1e6),
     "nis_jump_locked": (1.0, 1e6),
     "crosscheck_deg": (0.0, 180.0),
+    "select_window_s": (0.0, 1e6),
 }
 CONSTANT_OPTIONS = ("recover_nis", "recover_latched_nis", "nis_jump", "nis_jump_locked")
 JUMP_GUARD_OPTIONS = ("nis_jump", "nis_jump_locked")
 #: options that may join the others (one of each group at most)
-PAIR_OPTIONS = ("crosscheck_deg",)
+PAIR_OPTIONS = ("crosscheck_deg", "select_window_s")
 
 
 def _allowed_options(names: Sequence[str]) -> str:
@@ -661,7 +695,7 @@ POLICY_SPECS = (
     "paper, ukf, q_only, r_only, oracle, process_fault, random, "
     "constant:gamma=G,chi2_threshold=T[,mu=M,pf_threshold=Z,pf_cap_deg_h=C,pf_refractory_s=S,q_max_ratio=R], "
     "best_constant[:FILE][,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J], "
-    "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J][,crosscheck_deg=T]"
+    "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J][,crosscheck_deg=T[,select_window_s=W]]"
 )
 
 
@@ -735,11 +769,13 @@ def policy_from_spec(spec: str, env_cfg: EnvConfig):
         pol.check_spaces(env_cfg, spec)
         own_env = pol.adapt_env(env_cfg)
         names = own_env.action.learned()
+        if "select_window_s" in options and "crosscheck_deg" not in options:
+            raise ConfigError(f"policy {spec!r}: select_window_s chooses between the two filters of a cross-checked pair; give crosscheck_deg=T with it")
         guarded = FallbackPolicy(pol, options["fallback_nis"]) if "fallback_nis" in options else _recover(spec, pol, options, names)
         if "crosscheck_deg" in options:
             # the guard goes to the second filter, the best constant (CrossCheckedPair)
             backup = policy_from_spec(",".join(["best_constant", *(f"{k}={options[k]!r}" for k in JUMP_GUARD_OPTIONS if k in options)]), env_cfg)
-            return CrossCheckedPair(guarded, backup, options["crosscheck_deg"])
+            return CrossCheckedPair(guarded, backup, options["crosscheck_deg"], options.get("select_window_s"))
         return _jump_guard(spec, guarded, options, names, own_env)
     if spec == "best_constant" or spec.startswith(("best_constant:", "best_constant,")):
         path, options = split_constant_spec(spec)
@@ -902,7 +938,8 @@ def _run_pair(sc: SuiteScenario, pair: CrossCheckedPair, env_cfg: EnvConfig, see
     core, recs_second = run_episodes(env_cfg, pair.second, seeds, scenario_draw(env_cfg, sc.faults))
     if core_first.scenarios != core.scenarios:
         raise RuntimeError("the two filters of a cross-checked pair drew different episodes")  # adapt_env changes the action mapping only
-    recs = [cross_checked_records(a, b, pair.tolerance_deg, core.n_samples)[0] for a, b in zip(recs_first, recs_second, strict=True)]
+    window = None if pair.select_window_s is None else max(int(round(pair.select_window_s / env_cfg.scenario.dt_s)), 1)
+    recs = [cross_checked_records(a, b, pair.tolerance_deg, core.n_samples, window)[0] for a, b in zip(recs_first, recs_second, strict=True)]
     return run_metrics(sc, core, recs)
 
 

@@ -58,6 +58,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/onset_detections.py": ["--quick"],
         "benchmarks/perf_single_axis.py": ["--quick"],
         "benchmarks/flatline.py": ["--quick"],
+        "benchmarks/innovation_select.py": ["--quick"],
         "benchmarks/candidates.py": [],
     }
     if cmd in scripts:

@@ -656,6 +656,41 @@ def test_cross_checked_records_take_the_first_filter_where_the_estimates_agree_b
     assert out[:3, K.REC_ERR].tolist() == [1.0, 1.0, 2.0] and np.isnan(out[3:, K.REC_ERR]).all()
 
 
+def test_trailing_mean_square_reads_the_samples_before_each_one_by_hand():
+    from raukf_gym.evaluation import trailing_mean_square
+
+    e = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [np.nan] * 3, [0.0, 0.0, 3.0], [1.0, 1.0, 1.0]])  # |e|^2: 1, 4, -, 9, 3
+    np.testing.assert_allclose(trailing_mean_square(e, 2), [np.nan, 1.0, 2.5, 4.0, 9.0])
+    np.testing.assert_allclose(trailing_mean_square(e, 10), [np.nan, 1.0, 2.5, 2.5, 14.0 / 3.0])
+
+
+def test_cross_checked_records_with_a_selection_window_take_the_smaller_innovations_where_they_disagree():
+    """With ``select_window``: where the estimates agree, the first's row as before; where they
+    disagree, the row of the filter whose innovations had the smaller mean square over the samples
+    before (a tie: the first); no innovations yet, or no estimate of the first: the second's."""
+    from raukf_gym.evaluation import cross_checked_records
+    from raukf_gym.filter import kernel as K
+
+    n = 6
+    first, second = np.zeros((n, K.N_REC)), np.zeros((n, K.N_REC))
+    first[:, K.REC_ERR], second[:, K.REC_ERR] = 1.0, 2.0
+    first[:, K.REC_Q_HAT + 3] = 1.0
+    second[:, K.REC_Q_HAT + 2], second[:, K.REC_Q_HAT + 3] = np.sin(np.radians(5.0) / 2), np.cos(np.radians(5.0) / 2)  # 5 deg apart throughout
+    first[:, K.REC_INNOV] = [1.0, 1.0, 5.0, 5.0, 1.0, 1.0]
+    second[:, K.REC_INNOV] = [2.0, 2.0, 2.0, 2.0, 2.0, 1.0]
+    # window 1: sample k reads sample k - 1's squares (first, second): -, (1, 4), (1, 4), (25, 4), (25, 4), (1, 4)
+    out, share = cross_checked_records(first, second, 0.2, n, select_window=1)
+    assert out[:, K.REC_ERR].tolist() == [2.0, 1.0, 1.0, 2.0, 2.0, 1.0] and share == 0.5
+    out, _ = cross_checked_records(first, second, 0.2, n)  # without the window: the second wherever they disagree
+    assert out[:, K.REC_ERR].tolist() == [2.0] * n
+    agree = second.copy()
+    agree[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], agree[:, K.REC_INNOV] = first[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], 0.0
+    out, share = cross_checked_records(first, agree, 0.2, n, select_window=1)  # agreeing estimates: the first, whatever the innovations
+    assert out[:, K.REC_ERR].tolist() == [1.0] * n and share == 1.0
+    out, _ = cross_checked_records(first[:3], second, 0.2, n, select_window=1)  # the first stopped after three samples
+    assert out[:, K.REC_ERR].tolist() == [2.0, 1.0, 1.0, 2.0, 2.0, 2.0]
+
+
 def test_crosscheck_spec_options():
     from raukf_gym.evaluation import split_constant_spec, split_model_spec
     from raukf_gym.validation import ConfigError
@@ -666,19 +701,33 @@ def test_crosscheck_spec_options():
         {"fallback_nis": 10.0, "nis_jump": 6.3, "crosscheck_deg": 0.2},
     )
     assert split_model_spec("model:runs/a@best,crosscheck_deg=180") == ("runs/a", "best", {"crosscheck_deg": 180.0})
+    assert split_model_spec("model:runs/a,crosscheck_deg=0.2,select_window_s=1000")[2] == {"crosscheck_deg": 0.2, "select_window_s": 1000.0}
     for bad, words in [("model:runs/a,crosscheck_deg=0", "out of range: allowed 0 < crosscheck_deg <= 180"),
-                       ("model:runs/a,crosscheck_deg=181", "out of range"), ("best_constant,crosscheck_deg=0.2", "is not an option")]:  # fmt: skip
+                       ("model:runs/a,crosscheck_deg=181", "out of range"), ("best_constant,crosscheck_deg=0.2", "is not an option"),
+                       ("model:runs/a,crosscheck_deg=0.2,select_window_s=0", "out of range: allowed 0 < select_window_s"),
+                       ("best_constant,select_window_s=100", "is not an option")]:  # fmt: skip
         with pytest.raises(ConfigError, match=words):
             split_model_spec(bad) if bad.startswith("model:") else split_constant_spec(bad)
 
 
-def test_a_cross_checked_pair_is_its_learned_filter_or_the_guarded_constant_at_the_tolerances_ends(tmp_path, trained_run, tiny_env_config):
+def test_a_cross_checked_pair_is_its_learned_filter_or_the_guarded_constant_at_the_tolerances_ends_or_chosen_by_innovations(tmp_path, trained_run, tiny_env_config):
     """``model:DIR,crosscheck_deg=T``: with T = 180 deg every sample is the learned filter's (the
     model's own rows); with T so small that only identical estimates agree, every sample is the
     second filter's, the best constant with the spec's guard; in between, no sample's error is
     above the second's by more than T (the triangle inequality)."""
     from raukf_gym.envs.config import env_config_from
-    from raukf_gym.evaluation import CrossCheckedPair, load_suite, policy_from_spec, run_scenario
+    from raukf_gym.evaluation import (
+        CrossCheckedPair,
+        cross_checked_records,
+        load_suite,
+        policy_from_spec,
+        run_episodes,
+        run_metrics,
+        run_scenario,
+        scenario_draw,
+        scenario_env_config,
+    )
+    from raukf_gym.validation import ConfigError
 
     step = {"kind": "gyro_bias_step", "axis": "y", "t_start_s": 4100.0, "duration_s": 1900.0, "size": 300.0}
     suite = {"env_config": tiny_env_config, "seeds": 2, "base_seed": 1500000,
@@ -700,3 +749,18 @@ def test_a_cross_checked_pair_is_its_learned_filter_or_the_guarded_constant_at_t
     assert isinstance(pair, CrossCheckedPair) and pair.second.name == "best_constant" and pair.name.endswith(",crosscheck_deg=1")
     with pytest.raises(TypeError, match="two filters"):
         pair.predict(np.zeros((1, 3)))
+    # with a selection window: the rows of the two runs chosen by cross_checked_records with the window in samples
+    spec = f"model:{trained_run}@best,nis_jump=6.3,crosscheck_deg=1,select_window_s=300"
+    pair = policy_from_spec(spec, env_config_from(tiny_env_config))
+    assert pair.select_window_s == 300.0 and pair.name.endswith(",crosscheck_deg=1,select_window_s=300")
+    selected = rows(spec)
+    assert selected != mid, (selected, mid)
+    env_cfg = scenario_env_config(s, sc)
+    first_cfg = pair.adapt_env(env_cfg)
+    _, recs_first = run_episodes(first_cfg, pair.first, seeds, scenario_draw(first_cfg, sc.faults))
+    core, recs_second = run_episodes(env_cfg, pair.second, seeds, scenario_draw(env_cfg, sc.faults))
+    window = int(300.0 / env_cfg.scenario.dt_s)
+    by_hand = run_metrics(sc, core, [cross_checked_records(a, b, 1.0, core.n_samples, window)[0] for a, b in zip(recs_first, recs_second)])
+    assert [(r["attitude_rmse_deg"], r["fault_window_max_deg"], r["final_error_deg"]) for r in by_hand] == selected
+    with pytest.raises(ConfigError, match="give crosscheck_deg=T with it"):
+        policy_from_spec(f"model:{trained_run}@best,select_window_s=300", env_config_from(tiny_env_config))

@@ -65,3 +65,17 @@ def test_flatline_envs_differ_from_theirs_only_in_the_check(plain, flat):
     b = env_config_from(os.path.join(CONFIG_DIR, "scenarios", flat))
     assert a.filter.flatline_samples == 0 and b.filter.flatline_samples == 5
     assert dataclasses.replace(a, filter=dataclasses.replace(a.filter, flatline_samples=5)) == b
+
+
+def test_the_retuned_training_env_differs_from_its_source_only_in_the_centres():
+    """The twenty-second pass's training env: action 0 is the constant re-tuned in the filter with
+    the flat-line check (results/tuning_flatline/best_constant.json), nothing else changed."""
+    import json
+
+    a = env_config_from(os.path.join(CONFIG_DIR, "scenarios", "train_rmse_gain_cost_2_wide_gyro_flatline.yaml"))
+    b = env_config_from(os.path.join(CONFIG_DIR, "scenarios", "train_rmse_gain_cost_2_retuned_flatline.yaml"))
+    with open(resolve_input("results/tuning_flatline/best_constant.json")) as fh:
+        retuned = json.load(fh)["values"]
+    assert {k: b.centers()[k] for k in retuned} == retuned
+    moved = dataclasses.replace(a.action, **{k: dataclasses.replace(getattr(a.action, k), center=v) for k, v in retuned.items()})
+    assert dataclasses.replace(a, action=moved) == b

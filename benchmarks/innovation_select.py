@@ -1,0 +1,181 @@
+"""Which filter of a cross-checked pair to believe where the two disagree: the second always (the
+twentieth pass's pair) or the one whose innovations were smaller over the last W s
+(``,select_window_s=W``, :func:`raukf_gym.evaluation.cross_checked_records`), on development
+seeds only: the seed sets A-D of ``benchmarks/jump_guard.py``, all in the filter with the flat-line
+check (``filter.flatline_samples`` 5, as in the ``*_flatline`` suites).
+
+    python benchmarks/innovation_select.py    # -> results/innovation_select.md (about 4 minutes on 2 cores)
+    python benchmarks/innovation_select.py --first model:results/runs/ars_rmse_retuned_flatline,fallback_nis=10 \
+        --out results/innovation_select_ars_rmse_retuned_flatline.md    # each learned run as the first filter
+
+The pair is the constant re-tuned in that filter (``results/tuning_flatline/best_constant.json``)
+first and the guarded shipped constant (``best_constant,nis_jump=6.3``) second, no learner, with a
+tolerance of 0.2 deg. Each episode runs each filter once; the pairs are the same two runs with the
+output chosen sample by sample. Tables, as in ``results/flatline.md``'s two-constants section:
+per policy the suite mean RMSE and its ratio to the reference, per scenario the mean RMSE / the
+reference's and the mean fault-window maximum / the reference's, against the shipped constant and
+then against the re-tuned one; then the share of samples taken from the first filter. The
+twenty-second pass of issue 11 chose W = 1000 s here (results/README.md).
+
+``--first model:RUN_SET[,option=value]`` (a multi-seed training): the pairs' first filter is
+each run of the set instead of the re-tuned constant (the guarded shipped constant still second),
+cross-check only and with W = :data:`CHOSEN_WINDOW_S`, and the mean over the runs (per episode).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+import numpy as np  # noqa: E402
+
+from benchmarks.campaign_args import fail, run_set_specs  # noqa: E402
+from benchmarks.flatline import N_REPEAT, PAIR_TOLERANCE_DEG, RETUNED, two_constants_rows  # noqa: E402
+from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
+
+#: label -> spec of each filter run once per episode
+FILTERS = {"constant": "best_constant", "re-tuned constant": f"best_constant:{RETUNED}", "guarded constant": "best_constant,nis_jump=6.3"}
+WINDOWS_S = (300.0, 1000.0, 3000.0)
+CHOSEN_WINDOW_S = 1000.0  # the twenty-second pass's select_window_s
+CROSSCHECK_ONLY = "pair, cross-check only (the second where they disagree)"
+
+
+def pair_label(window_s: float | None, first: str = "") -> str:
+    head = f"{first} pair" if first else "pair"
+    if window_s is None:
+        return f"{head}, cross-check only (the second where they disagree)"
+    return f"{head}, the smaller innovations over {window_s:g} s where they disagree"
+
+
+def run_label(seed: int | None) -> str:
+    return f"run {seed}"
+
+
+def flatline_env(suite, sc):
+    """The env of scenario ``sc`` of ``suite`` (a seed set's) in the filter with the check."""
+    from raukf_gym.evaluation import env_config_from, resolve_input, scenario_env_config
+
+    base = env_config_from(resolve_input(suite.env_config))
+    return scenario_env_config(suite, sc, dataclasses.replace(base, filter=dataclasses.replace(base.filter, flatline_samples=N_REPEAT)))
+
+
+def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_runs: dict | None = None) -> list[dict]:
+    """The three filters of :data:`FILTERS` and the pairs of the re-tuned and the guarded constant
+    on one scenario's first ``n_seeds`` seeds, in the filter with the check; with ``first_runs``
+    (training seed -> spec), the pairs of each run and the guarded constant instead."""
+    from raukf_gym.evaluation import cross_checked_records, policy_from_spec, run_episodes, run_metrics, scenario_draw
+
+    suite = suite_for(base_seed, extra)
+    sc = next(s for s in suite.scenarios if s.name == scenario)
+    cfg = flatline_env(suite, sc)
+    seeds = suite.scenario_seeds(scenario, n_seeds)
+    runs = {lab: run_episodes(cfg, policy_from_spec(spec, cfg), seeds, scenario_draw(cfg, sc.faults)) for lab, spec in FILTERS.items()}
+
+    def result(lab, core, recs, share=float("nan")):
+        rows = run_metrics(sc, core, recs)
+        return {"label": lab, "scenario": scenario, "rmse": [r["attitude_rmse_deg"] for r in rows], "fw_max": [r["fault_window_max_deg"] for r in rows], "share": share}
+
+    out = [result(lab, *runs[lab]) for lab in FILTERS]
+    core, second = runs["guarded constant"]
+    if first_runs is None:
+        firsts, windows = {"": runs["re-tuned constant"][1]}, (None, *WINDOWS_S)
+    else:
+        firsts, windows = {}, (None, CHOSEN_WINDOW_S)
+        for seed, spec in first_runs.items():
+            policy = policy_from_spec(spec, cfg)
+            first_cfg = policy.adapt_env(cfg)
+            firsts[run_label(seed)] = run_episodes(first_cfg, policy, seeds, scenario_draw(first_cfg, sc.faults))[1]
+    for first_label, first in firsts.items():
+        for window_s in windows:
+            window = None if window_s is None else int(round(window_s / cfg.scenario.dt_s))
+            picked = [cross_checked_records(a, b, PAIR_TOLERANCE_DEG, core.n_samples, window) for a, b in zip(first, second, strict=True)]
+            out.append(result(pair_label(window_s, first_label), core, [p[0] for p in picked], float(np.mean([p[1] for p in picked]))))
+    if first_runs is not None:  # the mean over the runs, episode by episode
+        for window_s in windows:
+            per_run = [r for r in out if r["label"] in {pair_label(window_s, run_label(seed)) for seed in first_runs}]
+            mean = {k: np.mean([r[k] for r in per_run], axis=0).tolist() for k in ("rmse", "fw_max")}
+            out.append({"label": pair_label(window_s, "mean over the runs:"), "scenario": scenario, **mean, "share": float(np.mean([r["share"] for r in per_run]))})
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default=os.path.join(REPO, "results", "innovation_select.md"))
+    ap.add_argument("--first", metavar="model:RUN_SET[,option=value]", help="each run of a multi-seed training as the pairs' first filter")
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 seeds of two scenarios of the first seed set; not the benchmark")
+    args = ap.parse_args()
+    if args.workers < 1:
+        ap.exit(2, f"error: --workers {args.workers}: at least 1\n")
+    if os.path.isdir(args.out):
+        ap.exit(2, f"error: --out {args.out}: a folder; give a file\n")
+    os.environ.setdefault("RAUKF_GYM_THREADS", "1")
+    from raukf_gym.atomic import write_text_atomic
+
+    first_runs = None
+    if args.first is not None:
+        from raukf_gym.evaluation import policy_from_spec, split_model_spec
+        from raukf_gym.validation import ConfigError
+
+        try:
+            first_runs = run_set_specs(args.first, "--first")
+            if any(k in split_model_spec(args.first)[2] for k in ("crosscheck_deg", "select_window_s", "nis_jump", "nis_jump_locked")):
+                why = "the pair and the second filter's guard are this script's; give the run set with fallback_nis or a recover option"
+                raise ConfigError(f"--first {args.first!r}: {why}")
+            suite = suite_for(SEED_SETS[0][2], False)
+            for spec in first_runs.values():
+                policy_from_spec(spec, flatline_env(suite, suite.scenarios[0]))  # fails here, before any episode runs
+        except ConfigError as exc:
+            fail(f"error: {exc}")
+    seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
+    if first_runs is None:
+        labels = [*FILTERS, *(pair_label(w) for w in (None, *WINDOWS_S))]
+    else:
+        labels = [*FILTERS, *(pair_label(w, run_label(seed)) for seed in first_runs for w in (None, CHOSEN_WINDOW_S))]
+        labels += [pair_label(w, "mean over the runs:") for w in (None, CHOSEN_WINDOW_S)]
+    t0 = time.perf_counter()
+    sections, share_rows = [], []
+    with ProcessPoolExecutor(args.workers) as pool:
+        for name, n, base, extra in seed_sets:
+            scenarios = ["paper_nominal", "unseen_dropout_and_zero"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
+            res = [r for f in [pool.submit(run_cell, sc, n, base, extra, first_runs) for sc in scenarios] for r in f.result()]
+            sections += ["", f"## Seed set {name}, {n} seeds per scenario", "", *two_constants_rows(res, scenarios, labels)]
+            by = {(r["label"], r["scenario"]): r for r in res}
+            for lab in labels[len(FILTERS) :]:
+                share_rows.append(f"| {name.split(':')[0]} | {lab} | " + " | ".join(f"`{sc}` {by[(lab, sc)]['share']:.3f}" for sc in scenarios) + " |")
+    el = time.perf_counter() - t0
+    cmd = "python benchmarks/innovation_select.py" + (f" --first {args.first}" if args.first else "") + (" --quick" if args.quick else "")
+    cmd += f" --out {os.path.relpath(args.out, REPO)}" if args.out != ap.get_default("out") else ""
+    lines = [
+        "# Which filter of a cross-checked pair to believe where they disagree (development seeds)",
+        "",
+        f"Made by `{cmd}` on {time.strftime('%Y-%m-%d')} in {el:.0f} s. All in the filter with the flat-line check "
+        f"(`filter.flatline_samples` {N_REPEAT}). The shipped constant (`results/tuning/best_constant.json`), the one re-tuned in that filter "
+        "(`results/tuning_flatline/best_constant.json`) and the guarded shipped constant (`,nis_jump=6.3`); then cross-checked pairs "
+        f"({PAIR_TOLERANCE_DEG:g} deg) whose first filter is the re-tuned constant and whose second the guarded shipped one (no learner): "
+        "where the two estimates disagree, the second's (the twentieth pass's rule) or that of the filter whose innovations had the smaller "
+        "mean square over the last W s (`,select_window_s=W`). Cells: the mean RMSE / the reference's, then the mean fault-window maximum / "
+        "the reference's where the scenario has a fault; against the shipped constant, then against the re-tuned one. Development seeds only, "
+        "in no suite (the seed sets of `results/jump_guard.md`)."
+        + ("" if first_runs is None else f" Here the pairs' first filter is each run of `{args.first}` (W = {CHOSEN_WINDOW_S:g} s); the mean over runs is per episode."),
+        *sections,
+        "",
+        "## The share of samples from the first filter" + (" (the re-tuned constant)" if first_runs is None else ""),
+        "",
+        "| seed set | pair | per scenario |",
+        "|---|---|---|",
+        *share_rows,
+    ]
+    write_text_atomic(args.out, "\n".join(lines) + "\n")
+    print(f"wrote {args.out} ({el:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
