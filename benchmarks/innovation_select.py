@@ -44,6 +44,11 @@ from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
 FILTERS = {"constant": "best_constant", "re-tuned constant": f"best_constant:{RETUNED}", "guarded constant": "best_constant,nis_jump=6.3"}
 WINDOWS_S = (300.0, 1000.0, 3000.0)
 CHOSEN_WINDOW_S = 1000.0  # the twenty-second pass's select_window_s
+#: two choices that were tried against the magnetometer faults' losses and not shipped (W = CHOSEN_WINDOW_S): label -> (statistic, held in a lockout)
+VARIANTS = {
+    f"pair, the smaller mean NIS over {CHOSEN_WINDOW_S:g} s where they disagree": ("nis", False),
+    f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, the choice held while either detector is locked out": ("innovation", True),
+}
 CROSSCHECK_ONLY = "pair, cross-check only (the second where they disagree)"
 
 
@@ -56,6 +61,29 @@ def pair_label(window_s: float | None, first: str = "") -> str:
 
 def run_label(seed: int | None) -> str:
     return f"run {seed}"
+
+
+def variant_records(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int, window: int, statistic: str, held: bool) -> np.ndarray:
+    """:func:`raukf_gym.evaluation.cross_checked_records` with ``select_window`` and another
+    choice where the two disagree: the smaller trailing mean NIS instead of the innovations'
+    mean square (``statistic`` ``"nis"``), and/or (``held``) the choice of the last sample on which
+    neither filter's process-fault detector was in its measurement-fault lockout, kept while one is
+    (the first filter before any such sample)."""
+    from raukf_gym.evaluation import attitude_difference_deg, nan_padded, trailing_mean_square
+    from raukf_gym.filter import kernel as K
+
+    a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
+    agree = attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) <= PAIR_TOLERANCE_DEG
+    if statistic == "nis":  # the mean square of sqrt(NIS) is the mean NIS
+        ms_a, ms_b = (trailing_mean_square(np.sqrt(r[:, K.REC_NIS])[:, None], window) for r in (a, b))
+    else:
+        ms_a, ms_b = (trailing_mean_square(r[:, K.REC_INNOV : K.REC_INNOV + 3], window) for r in (a, b))
+    choose_first = ms_a <= ms_b
+    if held:
+        locked = (a[:, K.REC_PF_LOCKED] > 0.5) | (b[:, K.REC_PF_LOCKED] > 0.5)
+        last_free = np.maximum.accumulate(np.where(locked, 0, np.arange(n_samples)))
+        choose_first = np.where(locked, np.where(locked[last_free], True, choose_first[last_free]), choose_first)
+    return np.where((agree | (np.isfinite(a[:, K.REC_Q_HAT]) & choose_first))[:, None], a, b)
 
 
 def flatline_env(suite, sc):
@@ -97,6 +125,10 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
             window = None if window_s is None else int(round(window_s / cfg.scenario.dt_s))
             picked = [cross_checked_records(a, b, PAIR_TOLERANCE_DEG, core.n_samples, window) for a, b in zip(first, second, strict=True)]
             out.append(result(pair_label(window_s, first_label), core, [p[0] for p in picked], float(np.mean([p[1] for p in picked]))))
+    if first_runs is None:
+        window = int(round(CHOSEN_WINDOW_S / cfg.scenario.dt_s))
+        for lab, (statistic, held) in VARIANTS.items():
+            out.append(result(lab, core, [variant_records(a, b, core.n_samples, window, statistic, held) for a, b in zip(firsts[""], second, strict=True)]))
     if first_runs is not None:  # the mean over the runs, episode by episode
         for window_s in windows:
             per_run = [r for r in out if r["label"] in {pair_label(window_s, run_label(seed)) for seed in first_runs}]
@@ -136,7 +168,7 @@ def main() -> None:
             fail(f"error: {exc}")
     seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
     if first_runs is None:
-        labels = [*FILTERS, *(pair_label(w) for w in (None, *WINDOWS_S))]
+        labels = [*FILTERS, *(pair_label(w) for w in (None, *WINDOWS_S)), *VARIANTS]
     else:
         labels = [*FILTERS, *(pair_label(w, run_label(seed)) for seed in first_runs for w in (None, CHOSEN_WINDOW_S))]
         labels += [pair_label(w, "mean over the runs:") for w in (None, CHOSEN_WINDOW_S)]
@@ -148,7 +180,7 @@ def main() -> None:
             res = [r for f in [pool.submit(run_cell, sc, n, base, extra, first_runs) for sc in scenarios] for r in f.result()]
             sections += ["", f"## Seed set {name}, {n} seeds per scenario", "", *two_constants_rows(res, scenarios, labels)]
             by = {(r["label"], r["scenario"]): r for r in res}
-            for lab in labels[len(FILTERS) :]:
+            for lab in [k for k in labels[len(FILTERS) :] if k not in VARIANTS]:
                 share_rows.append(f"| {name.split(':')[0]} | {lab} | " + " | ".join(f"`{sc}` {by[(lab, sc)]['share']:.3f}" for sc in scenarios) + " |")
     el = time.perf_counter() - t0
     cmd = "python benchmarks/innovation_select.py" + (f" --first {args.first}" if args.first else "") + (" --quick" if args.quick else "")
