@@ -49,7 +49,6 @@ VARIANTS = {
     f"pair, the smaller mean NIS over {CHOSEN_WINDOW_S:g} s where they disagree": ("nis", False),
     f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, the choice held while either detector is locked out": ("innovation", True),
 }
-CROSSCHECK_ONLY = "pair, cross-check only (the second where they disagree)"
 
 
 def pair_label(window_s: float | None, first: str = "") -> str:
@@ -185,6 +184,8 @@ def main() -> None:
     el = time.perf_counter() - t0
     cmd = "python benchmarks/innovation_select.py" + (f" --first {args.first}" if args.first else "") + (" --quick" if args.quick else "")
     cmd += f" --out {os.path.relpath(args.out, REPO)}" if args.out != ap.get_default("out") else ""
+    tried = "; also two choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its "
+    tried = "" if first_runs is not None else tried + "measurement-fault lockout)"
     lines = [
         "# Which filter of a cross-checked pair to believe where they disagree (development seeds)",
         "",
@@ -193,9 +194,10 @@ def main() -> None:
         "(`results/tuning_flatline/best_constant.json`) and the guarded shipped constant (`,nis_jump=6.3`); then cross-checked pairs "
         f"({PAIR_TOLERANCE_DEG:g} deg) whose first filter is the re-tuned constant and whose second the guarded shipped one (no learner): "
         "where the two estimates disagree, the second's (the twentieth pass's rule) or that of the filter whose innovations had the smaller "
-        "mean square over the last W s (`,select_window_s=W`). Cells: the mean RMSE / the reference's, then the mean fault-window maximum / "
-        "the reference's where the scenario has a fault; against the shipped constant, then against the re-tuned one. Development seeds only, "
-        "in no suite (the seed sets of `results/jump_guard.md`)."
+        "mean square over the last W s (`,select_window_s=W`)"
+        + tried
+        + ". Cells: the mean RMSE / the reference's, then the mean fault-window maximum / the reference's where the scenario has a fault; against the shipped "
+        "constant, then against the re-tuned one. Development seeds only, in no suite (the seed sets of `results/jump_guard.md`)."
         + ("" if first_runs is None else f" Here the pairs' first filter is each run of `{args.first}` (W = {CHOSEN_WINDOW_S:g} s); the mean over runs is per episode."),
         *sections,
         "",

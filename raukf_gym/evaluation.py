@@ -491,11 +491,13 @@ class CrossCheckedPair(_OnPolicy):
     ``select_window_s`` W (``,select_window_s=W`` after ``crosscheck_deg``): where the two
     disagree, the estimate is the one of the filter whose innovations (``REC_INNOV``, measured
     minus predicted field) had the smaller mean square over the W s before the sample, not the
-    second's. Both filters see the same measurements, so the noise and any measurement fault add
-    the same to both; what differs is how well each predicted the field, i.e. its own estimate (the
-    residual-based choice of a multiple-model filter bank, here without weights). Why: a
-    cross-check tells that the two filters disagree, not which one is right (results/README.md, the
-    twenty-first pass); the bound above no longer holds with it."""
+    second's. Both filters see the same measurements, so the noise adds the same to both; what
+    differs is how well each predicted the field, i.e. its own estimate (the residual-based choice
+    of a multiple-model filter bank, here without weights). A filter that has followed a faulty
+    measurement predicts it better too, so in a magnetometer fault the choice can take the wrong
+    one (the twenty-second pass's losses, results/README.md). Why: a cross-check tells that the two
+    filters disagree, not which one is right (the twenty-first pass); the bound above no longer
+    holds with it."""
 
     option = "crosscheck_deg"
 

@@ -677,8 +677,8 @@ def test_cross_checked_records_with_a_selection_window_take_the_smaller_innovati
     first[:, K.REC_Q_HAT + 3] = 1.0
     second[:, K.REC_Q_HAT + 2], second[:, K.REC_Q_HAT + 3] = np.sin(np.radians(5.0) / 2), np.cos(np.radians(5.0) / 2)  # 5 deg apart throughout
     first[:, K.REC_INNOV] = [1.0, 1.0, 5.0, 5.0, 1.0, 1.0]
-    second[:, K.REC_INNOV] = [2.0, 2.0, 2.0, 2.0, 2.0, 1.0]
-    # window 1: sample k reads sample k - 1's squares (first, second): -, (1, 4), (1, 4), (25, 4), (25, 4), (1, 4)
+    second[:, K.REC_INNOV] = [2.0, 2.0, 2.0, 2.0, 1.0, 1.0]
+    # window 1: sample k reads sample k - 1's squares (first, second): -, (1, 4), (1, 4), (25, 4), (25, 4), (1, 1) a tie
     out, share = cross_checked_records(first, second, 0.2, n, select_window=1)
     assert out[:, K.REC_ERR].tolist() == [2.0, 1.0, 1.0, 2.0, 2.0, 1.0] and share == 0.5
     out, _ = cross_checked_records(first, second, 0.2, n)  # without the window: the second wherever they disagree
@@ -714,7 +714,8 @@ def test_a_cross_checked_pair_is_its_learned_filter_or_the_guarded_constant_at_t
     """``model:DIR,crosscheck_deg=T``: with T = 180 deg every sample is the learned filter's (the
     model's own rows); with T so small that only identical estimates agree, every sample is the
     second filter's, the best constant with the spec's guard; in between, no sample's error is
-    above the second's by more than T (the triangle inequality)."""
+    above the second's by more than T (the triangle inequality). With ``,select_window_s=W``: the
+    two runs' records chosen by :func:`cross_checked_records` with the window in samples."""
     from raukf_gym.envs.config import env_config_from
     from raukf_gym.evaluation import (
         CrossCheckedPair,
