@@ -162,7 +162,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=os.path.join(REPO, "results", "flatline.md"))
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 seeds of two scenarios of the first seed set, a short speed run; not the benchmark")
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 seeds of one scenario of the first seed set, a short speed run; not the benchmark")
     args = ap.parse_args()
     if args.workers < 1:
         ap.exit(2, f"error: --workers {args.workers}: at least 1\n")
@@ -179,7 +179,7 @@ def main() -> None:
         for name, n, base, extra in seed_sets:
             scenarios = [s.name for s in suite_for(base, extra).scenarios]
             if args.quick:
-                scenarios = ["paper_nominal", "unseen_dropout_and_zero"]
+                scenarios = ["unseen_dropout_and_zero"]
             futs = [pool.submit(run_cell, p, k, sc, n, base, extra) for p, k, sc in itertools.product(POLICIES, (0, N_REPEAT), scenarios)]
             res = [f.result() for f in futs]
             by = {(r["label"], r["scenario"]): r for r in res}

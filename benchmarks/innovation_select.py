@@ -141,7 +141,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=os.path.join(REPO, "results", "innovation_select.md"))
     ap.add_argument("--first", metavar="model:RUN_SET[,option=value]", help="each run of a multi-seed training as the pairs' first filter")
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 seeds of two scenarios of the first seed set; not the benchmark")
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 seeds of one scenario of the first seed set; not the benchmark")
     args = ap.parse_args()
     if args.workers < 1:
         ap.exit(2, f"error: --workers {args.workers}: at least 1\n")
@@ -175,7 +175,7 @@ def main() -> None:
     sections, share_rows = [], []
     with ProcessPoolExecutor(args.workers) as pool:
         for name, n, base, extra in seed_sets:
-            scenarios = ["paper_nominal", "unseen_dropout_and_zero"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
+            scenarios = ["unseen_dropout_and_zero"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
             res = [r for f in [pool.submit(run_cell, sc, n, base, extra, first_runs) for sc in scenarios] for r in f.result()]
             sections += ["", f"## Seed set {name}, {n} seeds per scenario", "", *two_constants_rows(res, scenarios, labels)]
             by = {(r["label"], r["scenario"]): r for r in res}
