@@ -128,7 +128,7 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
         window = int(round(CHOSEN_WINDOW_S / cfg.scenario.dt_s))
         for lab, (statistic, held) in VARIANTS.items():
             out.append(result(lab, core, [variant_records(a, b, core.n_samples, window, statistic, held) for a, b in zip(firsts[""], second, strict=True)]))
-    if first_runs is not None:  # the mean over the runs, episode by episode
+    else:  # the mean over the runs, episode by episode
         for window_s in windows:
             per_run = [r for r in out if r["label"] in {pair_label(window_s, run_label(seed)) for seed in first_runs}]
             mean = {k: np.mean([r[k] for r in per_run], axis=0).tolist() for k in ("rmse", "fw_max")}
@@ -184,8 +184,11 @@ def main() -> None:
     el = time.perf_counter() - t0
     cmd = "python benchmarks/innovation_select.py" + (f" --first {args.first}" if args.first else "") + (" --quick" if args.quick else "")
     cmd += f" --out {os.path.relpath(args.out, REPO)}" if args.out != ap.get_default("out") else ""
-    tried = "; also two choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its "
-    tried = "" if first_runs is not None else tried + "measurement-fault lockout)"
+    tried = (
+        ""
+        if first_runs is not None
+        else ("; also two choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its measurement-fault lockout)")
+    )
     lines = [
         "# Which filter of a cross-checked pair to believe where they disagree (development seeds)",
         "",
