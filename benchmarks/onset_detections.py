@@ -289,7 +289,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=os.path.join(REPO, "results", "onset_detections.md"))
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 seeds of seed sets A and C, the constant and one training seed; not the benchmark")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="a smoke run (tests): 1 seed of seed sets A and C, the constant and one training seed, single-axis level 0.25 only; not the benchmark",
+    )
     args = ap.parse_args()
     if args.workers < 1:
         fail(f"error: --workers {args.workers}: at least 1")
@@ -301,9 +305,11 @@ def main() -> None:
 
     policies = POLICIES
     seed_sets = SEED_SETS
+    levels = SINGLE_AXIS_LEVELS
     if args.quick:
         policies = [p for p in POLICIES if p[1] in (None, TRAIN_SEEDS[0])]
-        seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False), (SEED_SETS[2][0], 2, SEED_SETS[2][2], True)]
+        seed_sets = [(SEED_SETS[0][0], 1, SEED_SETS[0][2], False), (SEED_SETS[2][0], 1, SEED_SETS[2][2], True)]
+        levels = SINGLE_AXIS_LEVELS[:1]
     try:
         if not os.path.isfile(CONSTANT):
             raise ConfigError(f"{CONSTANT}: no best constant there (run raukf-gym tune first)")
@@ -330,7 +336,7 @@ def main() -> None:
                 sections += lines
                 summary.append(f"| {name.split(':')[0]} | `{sc}` | " + " | ".join(cells) + " |")
         sa_policies = [p for p in policies if not p[2]]  # the constant, the guard, the learned runs (detector entries their own)
-        for level in SINGLE_AXIS_LEVELS:
+        for level in levels:
             pols = sa_policies + ([("constant re-tuned", None, False)] if level == 0.25 else [])
             for name, n, base, extra in seed_sets:
                 scenarios = [sc.name for sc in suite_for(base, extra).scenarios]

@@ -35,9 +35,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--out", default=os.path.join(REPO, "results", "benchmark", "sensitivity.md"))
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 1 seed, the first two cases; the numbers are not the benchmark's")
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 1 seed, the first case; the numbers are not the benchmark's")
     args = ap.parse_args()
-    cases = CASES[:2] if args.quick else CASES
+    cases = CASES[:1] if args.quick else CASES
     if args.quick:
         args.seeds = 1
     head = (

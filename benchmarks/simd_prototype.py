@@ -366,6 +366,20 @@ def time_case(B: int, n_steps: int, repeats: int = 3) -> tuple[float, float]:
     return best_p, best_k
 
 
+def compile_stages(B: int = 2) -> None:
+    """Compile the prototype's stages by one step on a hand-made batch (level attitude, small P, no
+    rotation), without the shipped kernel, whose compilation would cost the instruction count's
+    child process a minute more."""
+    P = np.repeat((np.eye(N) * 1e-4)[:, :, None], B, axis=2)
+    Q = np.repeat((np.eye(N) * 1e-12)[:, :, None], B, axis=2)
+    R = np.repeat((np.eye(3) * 1e4)[:, :, None], B, axis=2)
+    q = np.zeros((4, B))
+    q[3] = 1.0
+    field_nT = np.zeros((2, 3, B))
+    field_nT[:, 0] = 2e4
+    run_soa(q, np.zeros((3, B)), np.zeros((3, B)), P, Q, R, np.zeros((1, 3, B)), field_nT, field_nT.copy(), 0, 1, 1.0, 1.0, workspace(B))
+
+
 def _count_instructions() -> dict:
     """Packed-double instructions on zmm and ymm registers, and scalar ones, in the stages this
     process compiled (none where they came from numba's cache: a cached function has no machine
@@ -392,7 +406,7 @@ def vector_instructions() -> dict:
     import subprocess
     import tempfile
 
-    code = "import json, benchmarks.simd_prototype as s; s.check(2, 5); print(json.dumps(s._count_instructions()))"
+    code = "import json, benchmarks.simd_prototype as s; s.compile_stages(); print(json.dumps(s._count_instructions()))"
     with tempfile.TemporaryDirectory() as cache_dir:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir, "PYTHONPATH": REPO + os.pathsep + os.environ.get("PYTHONPATH", "")}
         out = subprocess.run([sys.executable, "-c", code], env=env, cwd=REPO, capture_output=True, text=True, check=True)

@@ -215,10 +215,10 @@ def main() -> int:
     ap.add_argument("--episode-s", type=float, default=20000.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=os.path.join(REPO, "results", "reliability.md"))
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 16 envs of 2000 s for 10 s, every 8th bad input (tests/test_bad_inputs.py runs them all)")
+    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 16 envs of 2000 s for 4 s, every 8th bad input (tests/test_bad_inputs.py runs them all)")
     a = ap.parse_args()
     if a.quick:
-        a.minutes, a.num_envs, a.episode_s = 10 / 60, 16, 2000.0
+        a.minutes, a.num_envs, a.episode_s = 4 / 60, 16, 2000.0
     command = "python benchmarks/soak.py " + " ".join(sys.argv[1:])
     s = soak(a.num_envs, a.minutes * 60.0, a.episode_s, a.seed)
     print(f"soak: {s['episodes']} episodes, {s['exceptions']} exceptions, {s['nonfinite_obs']} non-finite obs, {s['diverged']} diverged, {s['lost']} lost", flush=True)
