@@ -563,9 +563,11 @@ def run(ns: argparse.Namespace, command: str) -> int:
         run_dir = prepare_run_dir(Args(), None, ns.resume, False)
         import yaml
 
+        from raukf_gym.config import safe_load_yaml
+
         try:
             with open(os.path.join(run_dir, "config.yaml")) as fh:
-                saved = yaml.safe_load(fh)["args"]
+                saved = safe_load_yaml(fh)["args"]
         except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
             raise ConfigError(f"--resume {ns.resume}: config.yaml is not readable ({type(exc).__name__})") from None
         # a resumed run keeps the arguments it started with (overrides still apply, e.g. total_timesteps)

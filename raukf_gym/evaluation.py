@@ -658,9 +658,11 @@ def split_constant_spec(spec: str) -> tuple[str, dict[str, float]]:
 def _run_config(run_dir: str) -> dict:
     import yaml
 
+    from raukf_gym.config import safe_load_yaml
+
     try:
         with open(os.path.join(run_dir, "config.yaml")) as fh:
-            return yaml.safe_load(fh) or {}
+            return safe_load_yaml(fh) or {}
     except (OSError, yaml.YAMLError):
         return {}
 

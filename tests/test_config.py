@@ -24,6 +24,29 @@ def test_defaults_equal_the_paper_file():
     assert load_config() == ExperimentConfig()
 
 
+def test_the_fast_yaml_loader_builds_what_pyyaml_does_on_every_shipped_file():
+    """read_yaml and the runs' config.yaml go through safe_load_yaml (libyaml where PyYAML has it):
+    on every YAML file of configs/ and results/ it must give yaml.safe_load's document, and a bad
+    file still raises yaml.YAMLError (read_yaml turns that into one line)."""
+    import glob
+    import os
+
+    from raukf_gym.config import safe_load_yaml
+
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    files = glob.glob(os.path.join(repo, "configs", "**", "*.yaml"), recursive=True)
+    files += glob.glob(os.path.join(repo, "results", "**", "*.yaml"), recursive=True)
+    assert len(files) > 50
+    for f in files:
+        with open(f) as a, open(f) as b:
+            assert safe_load_yaml(a) == yaml.safe_load(b), f
+    assert safe_load_yaml("a: [1, 2.5e-3, .inf, null, yes]") == {"a": [1, 2.5e-3, float("inf"), None, True]}
+    with pytest.raises(yaml.YAMLError):
+        safe_load_yaml("a: [1, 2")
+    with pytest.raises(yaml.constructor.ConstructorError):  # safe: no Python objects
+        safe_load_yaml("!!python/object/apply:os.getcwd []")
+
+
 def _write(tmp_path, data):
     p = tmp_path / "c.yaml"
     p.write_text(yaml.safe_dump(data))
