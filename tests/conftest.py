@@ -19,11 +19,15 @@ from raukf_gym.sim.faults import FaultConfig  # noqa: E402
 from raukf_gym.sim.scenario import ScenarioConfig  # noqa: E402
 from raukf_gym.sim.trajectory import generate_batch  # noqa: E402
 
-#: the slowest test files, slowest first (``--durations`` on 2 cores): the test command's
-#: ``--dist loadfile --no-loadscope-reorder`` hands files to the two workers in collection order, so
-#: these start first (xdist's own order, the files with the most tests first, started the README
-#: files, which hold few but long tests, near the end)
-SLOW_FILES_FIRST = ("test_readme_scripts.py", "test_readme.py", "test_wheel.py", "test_campaign.py", "filter/test_process_fault.py")
+#: the slowest test files, in the order the two workers take them (``--durations`` on 2 cores): the
+#: test command's ``--dist loadfile --no-loadscope-reorder`` hands files out in collection order,
+#: two to each worker at the start (the first and third to one, the second and fourth to the
+#: other), then one at a time. The README scripts start on one worker and compile the filter
+#: kernel into the checkout's numba cache; the wheel test starts on the other (it compiles in its
+#: own venv), so that the README commands after it find the kernel compiled instead of compiling it
+#: a second time at once (about 45 s of a worker on a fresh clone). xdist's own order, the files
+#: with the most tests first, would start the README files, which hold few but long tests, near the end.
+SLOW_FILES_FIRST = ("test_readme_scripts.py", "test_wheel.py", "test_campaign.py", "test_readme.py", "filter/test_process_fault.py")
 
 
 def pytest_collection_modifyitems(config, items):
