@@ -1,0 +1,41 @@
+"""benchmarks/innovation_select.py's tried choices (``variant_records``) on hand-made records."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from benchmarks.innovation_select import variant_records  # noqa: E402
+from raukf_gym.filter import kernel as K  # noqa: E402
+
+
+def _pair(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Two filters 5 deg apart throughout (so the choice decides every sample), REC_ERR 1 and 2."""
+    first, second = np.zeros((n, K.N_REC)), np.zeros((n, K.N_REC))
+    first[:, K.REC_ERR], second[:, K.REC_ERR] = 1.0, 2.0
+    first[:, K.REC_Q_HAT + 3] = 1.0
+    second[:, K.REC_Q_HAT + 2], second[:, K.REC_Q_HAT + 3] = np.sin(np.radians(5.0) / 2), np.cos(np.radians(5.0) / 2)
+    return first, second
+
+
+def test_left_out_samples_do_not_count_in_either_window():
+    """Window 2: sample k reads samples k-2 and k-1. Innovations (first, second): 1, 2 on samples
+    0-1; 5, 1 on samples 2-3, where the first filter's chi-square test fires (or the second's
+    detector is locked out); 1, 1 after. Mean squares kept: k=1 (1, 4) and k=2 (1, 4) the first;
+    k=3 (13, 2.5), k=4 (25, 1), k=5 (13, 1) the second. Samples 2-3 left out: k=3 reads sample 1
+    alone (1, 4: the first), k=4 nothing (the second), k=5 sample 4 alone (1, 1, a tie: the first).
+    Sample 0 has no innovations before it: the second."""
+    first, second = _pair(6)
+    first[:, K.REC_INNOV] = [1.0, 1.0, 5.0, 5.0, 1.0, 1.0]
+    second[:, K.REC_INNOV] = [2.0, 2.0, 1.0, 1.0, 1.0, 1.0]
+    kept = variant_records(first, second, 6, 2, "innovation", False)[:, K.REC_ERR].tolist()
+    assert kept == [2.0, 1.0, 1.0, 2.0, 2.0, 2.0]
+    first[2:4, K.REC_FAULT] = 1.0
+    assert variant_records(first, second, 6, 2, "innovation", False, "chi2")[:, K.REC_ERR].tolist() == [2.0, 1.0, 1.0, 1.0, 2.0, 1.0]
+    assert variant_records(first, second, 6, 2, "innovation", False, "lockout")[:, K.REC_ERR].tolist() == kept  # no lockout: as kept
+    first[2:4, K.REC_FAULT], second[2:4, K.REC_PF_LOCKED] = 0.0, 1.0
+    assert variant_records(first, second, 6, 2, "innovation", False, "lockout")[:, K.REC_ERR].tolist() == [2.0, 1.0, 1.0, 1.0, 2.0, 1.0]
