@@ -44,13 +44,20 @@ from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
 FILTERS = {"constant": "best_constant", "re-tuned constant": f"best_constant:{RETUNED}", "guarded constant": "best_constant,nis_jump=6.3"}
 WINDOWS_S = (300.0, 1000.0, 3000.0)
 CHOSEN_WINDOW_S = 1000.0  # the twenty-second pass's select_window_s
+MAGNITUDE_WINDOW_S = 100.0  # [s] the magnitude residual's window in a lockout (a measurement fault moves it at once)
 #: choices that were tried against the magnetometer faults' losses and not shipped (W = CHOSEN_WINDOW_S):
-#: label -> (statistic, held in a lockout, samples left out of the window: None, "lockout" or "chi2")
+#: label -> (statistic, held in a lockout, samples left out of the window: None, "lockout" or "chi2"; or
+#: "magnitude": in a lockout, the choice by the magnitude residual instead)
 VARIANTS = {
     f"pair, the smaller mean NIS over {CHOSEN_WINDOW_S:g} s where they disagree": ("nis", False, None),
     f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, the choice held while either detector is locked out": ("innovation", True, None),
     f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, samples in either detector's lockout left out": ("innovation", False, "lockout"),
     f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, samples where either chi-square test fired left out": ("innovation", False, "chi2"),
+    f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, in either detector's lockout the smaller magnitude residual over {MAGNITUDE_WINDOW_S:g} s": (
+        "innovation",
+        False,
+        "magnitude",
+    ),
 }
 
 
@@ -65,26 +72,42 @@ def run_label(seed: int | None) -> str:
     return f"run {seed}"
 
 
-def variant_records(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int, window: int, statistic: str, held: bool, left_out: str | None = None) -> np.ndarray:
+def variant_records(
+    rec_first: np.ndarray,
+    rec_second: np.ndarray,
+    n_samples: int,
+    window: int,
+    statistic: str,
+    held: bool,
+    left_out: str | None = None,
+    magnitude_window: int = 1,
+) -> np.ndarray:
     """:func:`raukf_gym.evaluation.cross_checked_records` with ``select_window`` and another
     choice where the two disagree: the smaller trailing mean NIS instead of the innovations'
     mean square (``statistic`` ``"nis"``); and/or (``held``) the choice of the last sample on which
     neither filter's process-fault detector was in its measurement-fault lockout, kept while one is
     (the first filter before any such sample); and/or (``left_out``) the samples on which either
     filter's detector was in that lockout (``"lockout"``) or either filter's chi-square test fired
-    (``"chi2"``) left out of both windows, as a dropped sample is."""
+    (``"chi2"``) left out of both windows, as a dropped sample is; or (``left_out`` ``"magnitude"``)
+    on the samples in either detector's lockout, the filter whose normalised magnitude residual
+    (``REC_R``) had the smaller mean square over ``magnitude_window`` samples before (the
+    innovations' choice where either has none)."""
     from raukf_gym.evaluation import attitude_difference_deg, nan_padded, trailing_mean_square
     from raukf_gym.filter import kernel as K
 
     a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
     agree = attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) <= PAIR_TOLERANCE_DEG
     locked = (a[:, K.REC_PF_LOCKED] > 0.5) | (b[:, K.REC_PF_LOCKED] > 0.5)
-    skip = {None: np.zeros(n_samples, bool), "lockout": locked, "chi2": (a[:, K.REC_FAULT] > 0.5) | (b[:, K.REC_FAULT] > 0.5)}[left_out]
+    no_skip = np.zeros(n_samples, bool)
+    skip = {None: no_skip, "magnitude": no_skip, "lockout": locked, "chi2": (a[:, K.REC_FAULT] > 0.5) | (b[:, K.REC_FAULT] > 0.5)}[left_out]
     if statistic == "nis":  # the mean square of sqrt(NIS) is the mean NIS
         ms_a, ms_b = (trailing_mean_square(np.where(skip, np.nan, np.sqrt(r[:, K.REC_NIS]))[:, None], window) for r in (a, b))
     else:
         ms_a, ms_b = (trailing_mean_square(np.where(skip[:, None], np.nan, r[:, K.REC_INNOV : K.REC_INNOV + 3]), window) for r in (a, b))
     choose_first = ms_a <= ms_b
+    if left_out == "magnitude":  # attitude-free: following a faulty measurement with the attitude leaves it large, taking it into b_m shrinks it
+        mr_a, mr_b = (trailing_mean_square(r[:, K.REC_R : K.REC_R + 1], magnitude_window) for r in (a, b))
+        choose_first = np.where(locked & np.isfinite(mr_a) & np.isfinite(mr_b), mr_a <= mr_b, choose_first)  # no residual (a dropout): the innovations
     if held:
         last_free = np.maximum.accumulate(np.where(locked, 0, np.arange(n_samples)))
         choose_first = np.where(locked, np.where(locked[last_free], True, choose_first[last_free]), choose_first)
@@ -131,9 +154,9 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
             picked = [cross_checked_records(a, b, PAIR_TOLERANCE_DEG, core.n_samples, window) for a, b in zip(first, second, strict=True)]
             out.append(result(pair_label(window_s, first_label), core, [p[0] for p in picked], float(np.mean([p[1] for p in picked]))))
     if first_runs is None:
-        window = int(round(CHOSEN_WINDOW_S / cfg.scenario.dt_s))
+        window, magnitude_window = (int(round(w / cfg.scenario.dt_s)) for w in (CHOSEN_WINDOW_S, MAGNITUDE_WINDOW_S))
         for lab, (statistic, held, left_out) in VARIANTS.items():
-            picked = [variant_records(a, b, core.n_samples, window, statistic, held, left_out) for a, b in zip(firsts[""], second, strict=True)]
+            picked = [variant_records(a, b, core.n_samples, window, statistic, held, left_out, magnitude_window) for a, b in zip(firsts[""], second, strict=True)]
             out.append(result(lab, core, picked))
     else:  # the mean over the runs, episode by episode
         for window_s in windows:
@@ -195,8 +218,9 @@ def main() -> None:
         ""
         if first_runs is not None
         else (
-            "; also four choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its measurement-fault "
-            "lockout; the samples in such a lockout, or those where either filter's chi-square test fired, left out of both windows)"
+            "; also five choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its measurement-fault "
+            "lockout; the samples in such a lockout, or those where either filter's chi-square test fired, left out of both windows; in such a lockout, "
+            f"the smaller mean square of the normalised magnitude residual over {MAGNITUDE_WINDOW_S:g} s)"
         )
     )
     lines = [

@@ -39,3 +39,18 @@ def test_left_out_samples_do_not_count_in_either_window():
     assert variant_records(first, second, 6, 2, "innovation", False, "lockout")[:, K.REC_ERR].tolist() == kept  # no lockout: as kept
     first[2:4, K.REC_FAULT], second[2:4, K.REC_PF_LOCKED] = 0.0, 1.0
     assert variant_records(first, second, 6, 2, "innovation", False, "lockout")[:, K.REC_ERR].tolist() == [2.0, 1.0, 1.0, 1.0, 2.0, 1.0]
+
+
+def test_in_a_lockout_the_magnitude_residual_chooses_and_a_dropout_falls_back_to_the_innovations():
+    """Innovations favour the first filter throughout (1 against 2). Samples 2-4: the second's
+    detector is locked out. Magnitude window 1: at k=2 and k=3 the residuals of sample k-1 are
+    (3, 1) and (3, 1): the second; at k=4 sample 3 has no residual (a dropout): the innovations'
+    choice, the first. Outside the lockout the residuals do not count."""
+    first, second = _pair(6)
+    first[:, K.REC_INNOV], second[:, K.REC_INNOV] = 1.0, 2.0
+    first[:, K.REC_R], second[:, K.REC_R] = 3.0, 1.0
+    first[3, K.REC_R] = np.nan
+    second[2:5, K.REC_PF_LOCKED] = 1.0
+    out = variant_records(first, second, 6, 2, "innovation", False, "magnitude", 1)[:, K.REC_ERR].tolist()
+    assert out == [2.0, 1.0, 2.0, 2.0, 1.0, 1.0]
+    assert variant_records(first, second, 6, 2, "innovation", False)[:, K.REC_ERR].tolist() == [2.0, 1.0, 1.0, 1.0, 1.0, 1.0]
