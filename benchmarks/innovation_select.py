@@ -114,6 +114,34 @@ def variant_records(
     return np.where((agree | (np.isfinite(a[:, K.REC_Q_HAT]) & choose_first))[:, None], a, b)
 
 
+#: the classes of :func:`choice_accuracy`, in table order
+CHOICE_CLASSES = ("magnetometer fault", "gyro fault", "no fault")
+
+
+def choice_accuracy(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int, window: int, faults, dt_s: float, tail_s: float) -> dict[str, list[int]]:
+    """How often the choice by innovations (``cross_checked_records`` with ``select_window``)
+    believed the filter with the smaller true attitude error (``REC_ERR``, truth: a metric only)
+    where the two disagree: class -> [samples where they disagree, of those the ones where the
+    believed filter had the smaller error (a tie counts as right)]. A sample's class is the kind
+    of the first fault whose metric window (start .. end + ``tail_s``, as ``run_metrics``) holds
+    it, else ``"no fault"``; samples where either filter has no estimate are left out."""
+    from raukf_gym.evaluation import attitude_difference_deg, nan_padded, trailing_mean_square
+    from raukf_gym.filter import kernel as K
+    from raukf_gym.sim.faults import GYRO_FAULT_KINDS
+
+    a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
+    disagree = attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) > PAIR_TOLERANCE_DEG  # NaN: False
+    first = trailing_mean_square(a[:, K.REC_INNOV : K.REC_INNOV + 3], window) <= trailing_mean_square(b[:, K.REC_INNOV : K.REC_INNOV + 3], window)
+    err_a, err_b = a[:, K.REC_ERR], b[:, K.REC_ERR]
+    right = np.where(first, err_a <= err_b, err_b <= err_a)
+    t_s = (np.arange(n_samples) + 1) * dt_s
+    cls = np.full(n_samples, CHOICE_CLASSES[2], dtype=object)
+    for f in reversed(faults):  # the first fault's class wins where windows overlap
+        cls[(t_s >= f.t_start_s) & (t_s < f.t_start_s + f.duration_s + tail_s)] = CHOICE_CLASSES[1 if f.kind in GYRO_FAULT_KINDS else 0]
+    counted = disagree & np.isfinite(err_a) & np.isfinite(err_b)
+    return {c: [int(np.sum(counted & (cls == c))), int(np.sum(counted & (cls == c) & right))] for c in CHOICE_CLASSES}
+
+
 def flatline_env(suite, sc):
     """The env of scenario ``sc`` of ``suite`` (a seed set's) in the filter with the check."""
     from raukf_gym.evaluation import env_config_from, resolve_input, scenario_env_config
@@ -153,6 +181,12 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
             window = None if window_s is None else int(round(window_s / cfg.scenario.dt_s))
             picked = [cross_checked_records(a, b, PAIR_TOLERANCE_DEG, core.n_samples, window) for a, b in zip(first, second, strict=True)]
             out.append(result(pair_label(window_s, first_label), core, [p[0] for p in picked], float(np.mean([p[1] for p in picked]))))
+            if first_runs is None and window_s == CHOSEN_WINDOW_S:
+                counts = [
+                    choice_accuracy(a, b, core.n_samples, window, scen.faults, cfg.scenario.dt_s, sc.fault_tail_s)
+                    for a, b, scen in zip(first, second, core.scenarios, strict=True)
+                ]
+                out[-1]["accuracy"] = {c: np.sum([n[c] for n in counts], axis=0).tolist() for c in CHOICE_CLASSES}
     if first_runs is None:
         window, magnitude_window = (int(round(w / cfg.scenario.dt_s)) for w in (CHOSEN_WINDOW_S, MAGNITUDE_WINDOW_S))
         for lab, (statistic, held, left_out) in VARIANTS.items():
@@ -202,7 +236,7 @@ def main() -> None:
         labels = [*FILTERS, *(pair_label(w, run_label(seed)) for seed in first_runs for w in (None, CHOSEN_WINDOW_S))]
         labels += [pair_label(w, "mean over the runs:") for w in (None, CHOSEN_WINDOW_S)]
     t0 = time.perf_counter()
-    sections, share_rows = [], []
+    sections, share_rows, accuracy_rows = [], [], []
     with ProcessPoolExecutor(args.workers) as pool:
         for name, n, base, extra in seed_sets:
             scenarios = ["unseen_dropout_and_zero"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
@@ -211,6 +245,11 @@ def main() -> None:
             by = {(r["label"], r["scenario"]): r for r in res}
             for lab in [k for k in labels[len(FILTERS) :] if k not in VARIANTS]:
                 share_rows.append(f"| {name.split(':')[0]} | {lab} | " + " | ".join(f"`{sc}` {by[(lab, sc)]['share']:.3f}" for sc in scenarios) + " |")
+            if first_runs is None:
+                for sc in scenarios:
+                    acc = by[(pair_label(CHOSEN_WINDOW_S), sc)]["accuracy"]
+                    cells = [f"{acc[c][1] / acc[c][0]:.3f} of {acc[c][0]}" if acc[c][0] else "-" for c in CHOICE_CLASSES]
+                    accuracy_rows.append(f"| {name.split(':')[0]} | `{sc}` | " + " | ".join(cells) + " |")
     el = time.perf_counter() - t0
     cmd = "python benchmarks/innovation_select.py" + (f" --first {args.first}" if args.first else "") + (" --quick" if args.quick else "")
     cmd += f" --out {os.path.relpath(args.out, REPO)}" if args.out != ap.get_default("out") else ""
@@ -244,6 +283,19 @@ def main() -> None:
         "|---|---|---|",
         *share_rows,
     ]
+    if accuracy_rows:
+        lines += [
+            "",
+            f"## How often the choice by innovations (W = {CHOSEN_WINDOW_S:g} s) believed the better filter where they disagree",
+            "",
+            "Where the two estimates are more than the tolerance apart, the share of samples on which the filter the pair believed had the "
+            "smaller true attitude error (truth, read here as a metric only), of that many samples; by where the sample lies: in a "
+            "magnetometer fault's or a gyro fault's metric window (its start to its end + the scenario's `fault_tail_s`), or in none.",
+            "",
+            "| seed set | scenario | " + " | ".join(CHOICE_CLASSES) + " |",
+            "|---|---|" + "---|" * len(CHOICE_CLASSES),
+            *accuracy_rows,
+        ]
     write_text_atomic(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out} ({el:.0f} s)")
 

@@ -1,4 +1,5 @@
-"""benchmarks/innovation_select.py's tried choices (``variant_records``) on hand-made records."""
+"""benchmarks/innovation_select.py on hand-made records: the tried choices (``variant_records``) and
+how often the choice by innovations believed the better filter (``choice_accuracy``)."""
 
 from __future__ import annotations
 
@@ -9,8 +10,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from benchmarks.innovation_select import variant_records  # noqa: E402
+from benchmarks.innovation_select import choice_accuracy, variant_records  # noqa: E402
 from raukf_gym.filter import kernel as K  # noqa: E402
+from raukf_gym.sim.faults import FaultConfig  # noqa: E402
 
 
 def _pair(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -54,3 +56,20 @@ def test_in_a_lockout_the_magnitude_residual_chooses_and_a_dropout_falls_back_to
     out = variant_records(first, second, 6, 2, "innovation", False, "magnitude", 1)[:, K.REC_ERR].tolist()
     assert out == [2.0, 1.0, 2.0, 2.0, 1.0, 1.0]
     assert variant_records(first, second, 6, 2, "innovation", False)[:, K.REC_ERR].tolist() == [2.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+
+
+def test_choice_accuracy_counts_where_the_believed_filter_had_the_smaller_error_by_hand():
+    """Samples k = 0..7 at t = k + 1 s. A magnetometer bias step at 2 s for 1 s and a gyro-bias
+    step at 5 s for 1 s, tails of 1 s: windows t in [2, 4) (k = 1, 2) and [5, 7) (k = 4, 5).
+    The filters agree at k = 7 only. Window 1, innovations (first, second) 1 and 2 but 5 at
+    k = 3, 4: believed the second at k = 0 (no innovations yet), 4 and 5, else the first. Errors
+    (first, second): 1 and 2, but 3 at k = 2 and 0.5 for the second at k = 4. Right at k = 1, 3,
+    4, 6; wrong at k = 0, 2, 5."""
+    first, second = _pair(8)
+    second[7, K.REC_Q_HAT : K.REC_Q_HAT + 4] = first[7, K.REC_Q_HAT : K.REC_Q_HAT + 4]
+    first[:, K.REC_INNOV], second[:, K.REC_INNOV] = [1.0, 1.0, 1.0, 5.0, 5.0, 1.0, 1.0, 1.0], 2.0
+    first[:, K.REC_ERR], second[:, K.REC_ERR] = [1.0, 1.0, 3.0, 1.0, 1.0, 1.0, 1.0, 1.0], [2.0, 2.0, 2.0, 2.0, 0.5, 2.0, 2.0, 2.0]
+    faults = (FaultConfig(kind="mag_bias_step", t_start_s=2.0, duration_s=1.0), FaultConfig(kind="gyro_bias_step", t_start_s=5.0, duration_s=1.0, size=60.0))
+    got = choice_accuracy(first, second, 8, 1, faults, 1.0, 1.0)
+    assert got == {"magnetometer fault": [2, 1], "gyro fault": [2, 1], "no fault": [3, 2]}
+    assert choice_accuracy(first[:4], second, 8, 1, faults, 1.0, 1.0)["no fault"] == [2, 1]  # the first stopped after k = 3: k = 4.. left out
