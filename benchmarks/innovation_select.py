@@ -118,22 +118,31 @@ def variant_records(
 CHOICE_CLASSES = ("magnetometer fault", "gyro fault", "no fault")
 
 
-def choice_accuracy(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int, window: int, faults, dt_s: float, tail_s: float) -> dict[str, list[int]]:
-    """How often the choice by innovations (``cross_checked_records`` with ``select_window``)
-    believed the filter with the smaller true attitude error (``REC_ERR``, truth: a metric only)
-    where the two disagree: class -> [samples where they disagree, of those the ones where the
-    believed filter had the smaller error (a tie counts as right)]. A sample's class is the kind
-    of the first fault whose metric window (start .. end + ``tail_s``, as ``run_metrics``) holds
-    it, else ``"no fault"``; samples where either filter has no estimate are left out."""
-    from raukf_gym.evaluation import attitude_difference_deg, nan_padded, trailing_mean_square
+def innovation_choice(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int, window: int) -> np.ndarray:
+    """Per sample, True where the choice by innovations (``cross_checked_records`` with
+    ``select_window``) believes the first filter should the two disagree."""
+    from raukf_gym.evaluation import nan_padded, trailing_mean_square
+    from raukf_gym.filter import kernel as K
+
+    a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
+    return trailing_mean_square(a[:, K.REC_INNOV : K.REC_INNOV + 3], window) <= trailing_mean_square(b[:, K.REC_INNOV : K.REC_INNOV + 3], window)
+
+
+def choice_accuracy(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int, believe_first: np.ndarray, faults, dt_s: float, tail_s: float) -> dict[str, list[int]]:
+    """How often a choice (``believe_first`` per sample) believed the filter with the smaller true
+    attitude error (``REC_ERR``, truth: a metric only) where the two disagree: class -> [samples
+    where they disagree, of those the ones where the believed filter had the smaller error (a tie
+    counts as right)]. A sample's class is the kind of the first fault whose metric window (start
+    .. end + ``tail_s``, as ``run_metrics``) holds it, else ``"no fault"``; samples where either
+    filter has no estimate are left out."""
+    from raukf_gym.evaluation import attitude_difference_deg, nan_padded
     from raukf_gym.filter import kernel as K
     from raukf_gym.sim.faults import GYRO_FAULT_KINDS
 
     a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
     disagree = attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) > PAIR_TOLERANCE_DEG  # NaN: False
-    first = trailing_mean_square(a[:, K.REC_INNOV : K.REC_INNOV + 3], window) <= trailing_mean_square(b[:, K.REC_INNOV : K.REC_INNOV + 3], window)
     err_a, err_b = a[:, K.REC_ERR], b[:, K.REC_ERR]
-    right = np.where(first, err_a <= err_b, err_b <= err_a)
+    right = np.where(believe_first, err_a <= err_b, err_b <= err_a)
     t_s = (np.arange(n_samples) + 1) * dt_s
     cls = np.full(n_samples, CHOICE_CLASSES[2], dtype=object)
     for f in reversed(faults):  # the first fault's class wins where windows overlap
@@ -183,7 +192,7 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
             out.append(result(pair_label(window_s, first_label), core, [p[0] for p in picked], float(np.mean([p[1] for p in picked]))))
             if first_runs is None and window_s == CHOSEN_WINDOW_S:
                 counts = [
-                    choice_accuracy(a, b, core.n_samples, window, scen.faults, cfg.scenario.dt_s, sc.fault_tail_s)
+                    choice_accuracy(a, b, core.n_samples, innovation_choice(a, b, core.n_samples, window), scen.faults, cfg.scenario.dt_s, sc.fault_tail_s)
                     for a, b, scen in zip(first, second, core.scenarios, strict=True)
                 ]
                 out[-1]["accuracy"] = {c: np.sum([n[c] for n in counts], axis=0).tolist() for c in CHOICE_CLASSES}

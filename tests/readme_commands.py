@@ -59,6 +59,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/perf_single_axis.py": ["--quick"],
         "benchmarks/flatline.py": ["--quick"],
         "benchmarks/innovation_select.py": ["--quick"],
+        "benchmarks/learned_select.py": ["--quick"],
         "benchmarks/candidates.py": [],
     }
     if cmd in scripts:

@@ -10,7 +10,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from benchmarks.innovation_select import choice_accuracy, variant_records  # noqa: E402
+from benchmarks.innovation_select import choice_accuracy, innovation_choice, variant_records  # noqa: E402
 from raukf_gym.filter import kernel as K  # noqa: E402
 from raukf_gym.sim.faults import FaultConfig  # noqa: E402
 
@@ -70,6 +70,9 @@ def test_choice_accuracy_counts_where_the_believed_filter_had_the_smaller_error_
     first[:, K.REC_INNOV], second[:, K.REC_INNOV] = [1.0, 1.0, 1.0, 5.0, 5.0, 1.0, 1.0, 1.0], 2.0
     first[:, K.REC_ERR], second[:, K.REC_ERR] = [1.0, 1.0, 3.0, 1.0, 1.0, 1.0, 1.0, 1.0], [2.0, 2.0, 2.0, 2.0, 0.5, 2.0, 2.0, 2.0]
     faults = (FaultConfig(kind="mag_bias_step", t_start_s=2.0, duration_s=1.0), FaultConfig(kind="gyro_bias_step", t_start_s=5.0, duration_s=1.0, size=60.0))
-    got = choice_accuracy(first, second, 8, 1, faults, 1.0, 1.0)
+    believe_first = innovation_choice(first, second, 8, 1)
+    assert believe_first.tolist() == [False, True, True, True, False, False, True, True]
+    got = choice_accuracy(first, second, 8, believe_first, faults, 1.0, 1.0)
     assert got == {"magnetometer fault": [2, 1], "gyro fault": [2, 1], "no fault": [3, 2]}
-    assert choice_accuracy(first[:4], second, 8, 1, faults, 1.0, 1.0)["no fault"] == [2, 1]  # the first stopped after k = 3: k = 4.. left out
+    stopped = choice_accuracy(first[:4], second, 8, innovation_choice(first[:4], second, 8, 1), faults, 1.0, 1.0)
+    assert stopped["no fault"] == [2, 1]  # the first stopped after k = 3: k = 4.. left out
