@@ -67,6 +67,7 @@ FEATURES = (
     "log10 attitude variance a / b (trace of P's attitude block)",
 )
 LEARNED = "pair, the learned choice where they disagree"
+GATED = "pair, the learned choice in either detector's lockout, the smaller innovations elsewhere"
 INNOVATIONS = f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s where they disagree"
 
 
@@ -196,6 +197,9 @@ def dev_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, selector_
     by_learner = [learned_choice(selector, a, b, n, dt) for a, b in zip(first, second, strict=True)]
     out.append(result(INNOVATIONS, pair(by_innovations), by_innovations))
     out.append(result(LEARNED, pair(by_learner), by_learner))
+    locked = [(nan_padded(a, n)[:, K.REC_PF_LOCKED] > 0.5) | (nan_padded(b, n)[:, K.REC_PF_LOCKED] > 0.5) for a, b in zip(first, second, strict=True)]
+    gated = [np.where(lk, c_learned, c_innov) for lk, c_learned, c_innov in zip(locked, by_learner, by_innovations, strict=True)]
+    out.append(result(GATED, pair(gated), gated))
     return out
 
 
@@ -229,14 +233,14 @@ def main() -> None:
         selector, n_examples, share_first = fit_selector(examples)
         t_fit = time.perf_counter() - t0
         seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
-        labels = [*FILTERS, INNOVATIONS, LEARNED]
+        labels = [*FILTERS, INNOVATIONS, LEARNED, GATED]
         sections, accuracy_rows = [], []
         for name, n, base, extra in seed_sets:
             scenarios = ["unseen_dropout_and_zero"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
             res = [r for f in [pool.submit(dev_cell, sc, n, base, extra, selector.to_json()) for sc in scenarios] for r in f.result()]
             sections += ["", f"## Seed set {name}, {n} seeds per scenario", "", *two_constants_rows(res, scenarios, labels)]
             by = {(r["label"], r["scenario"]): r for r in res}
-            for lab in (INNOVATIONS, LEARNED):
+            for lab in (INNOVATIONS, LEARNED, GATED):
                 for sc in scenarios:
                     acc = by[(lab, sc)]["accuracy"]
                     cells = [f"{acc[c][1] / acc[c][0]:.3f} of {acc[c][0]}" if acc[c][0] else "-" for c in CHOICE_CLASSES]
@@ -254,7 +258,8 @@ def main() -> None:
         f"Made by `{cmd}` on {time.strftime('%Y-%m-%d')} in {el:.0f} s ({t_fit:.0f} s of it the rollouts and the fit). The pair of "
         "`results/innovation_select.md` (the re-tuned constant first, the guarded shipped constant second, 0.2 deg), all in the filter with the "
         "flat-line check. Where the two disagree: the filter whose innovations had the smaller mean square over the last "
-        f"{CHOSEN_WINDOW_S:g} s (the twenty-second pass), or the one a classifier believes (the script's docstring: gradient-boosted trees "
+        f"{CHOSEN_WINDOW_S:g} s (the twenty-second pass), or the one a classifier believes, everywhere or only while either filter's detector "
+        "is in its measurement-fault lockout (the script's docstring: gradient-boosted trees "
         f"{TREE_KWARGS}, fitted on {n_examples} disagreeing samples of {n_chunks * CHUNK} episodes of `{os.path.relpath(train_env, REPO)}`, "
         f"the first filter better on {share_first:.3f} of them; `{os.path.relpath(selector_path, REPO)}`). Its inputs: "
         + "; ".join(FEATURES)
