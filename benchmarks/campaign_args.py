@@ -1,6 +1,7 @@
 """What the scripts that re-run some episodes of a campaign share (``readiness.py``,
 ``detection_triggered.py``, ``rise_time.py``, ``hindsight_bound.py``): the command line (workers,
-seeds per scenario at most the campaign's, the output file, a smoke mode for the tests), one
+seeds per scenario at most the campaign's, the output file, a smoke mode for the tests; without
+the seeds for the development scripts ``flatline.py``, ``innovation_select.py``, ``learned_select.py``), one
 scenario's episodes, the best constant's values, the check that those episodes are the
 campaign's own, the rows of a table of rules against the constant, and the runs of an
 ``--inner`` run set (``jump_guard.py``, ``rollout_veto.py``)."""
@@ -35,6 +36,27 @@ def parse_campaign_args(
         ap.exit(2, f"error: --seeds {args.seeds}: 1 to {max_seeds} (the campaign it is checked against has {max_seeds} per scenario)\n")
     os.environ.setdefault("RAUKF_GYM_THREADS", "1")
     return args
+
+
+def parse_dev_args(
+    description: str, default_out: str, quick_help: str, add_arguments: Callable[[argparse.ArgumentParser], None] | None = None
+) -> tuple[argparse.ArgumentParser, argparse.Namespace]:
+    """The development scripts' ``--workers --out`` (what ``add_arguments`` adds) ``--quick``, and
+    the parser (for its defaults); ``--workers`` below 1 or an ``--out`` that is a folder exits 2
+    with one line. Sets ``RAUKF_GYM_THREADS=1`` (one process per core) unless it is set."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default=default_out)
+    if add_arguments is not None:
+        add_arguments(ap)
+    ap.add_argument("--quick", action="store_true", help=quick_help)
+    args = ap.parse_args()
+    if args.workers < 1:
+        ap.exit(2, f"error: --workers {args.workers}: at least 1\n")
+    if os.path.isdir(args.out):
+        ap.exit(2, f"error: --out {args.out}: a folder; give a file\n")
+    os.environ.setdefault("RAUKF_GYM_THREADS", "1")
+    return ap, args
 
 
 def scenario_episodes(suite_path: str, scenario: str, n_seeds: int):

@@ -24,7 +24,6 @@ decided on the validation suite (results/README.md).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import itertools
 import os
@@ -38,7 +37,7 @@ sys.path.insert(0, REPO)
 
 import numpy as np  # noqa: E402
 
-from benchmarks.campaign_args import ratio_rows  # noqa: E402
+from benchmarks.campaign_args import parse_dev_args, ratio_rows  # noqa: E402
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
 
 N_REPEAT = 5  # the shipped *_flatline envs' filter.flatline_samples
@@ -159,16 +158,11 @@ def speed(quick: bool) -> list[str]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--out", default=os.path.join(REPO, "results", "flatline.md"))
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 seeds of one scenario of the first seed set, a short speed run; not the benchmark")
-    args = ap.parse_args()
-    if args.workers < 1:
-        ap.exit(2, f"error: --workers {args.workers}: at least 1\n")
-    if os.path.isdir(args.out):
-        ap.exit(2, f"error: --out {args.out}: a folder; give a file\n")
-    os.environ.setdefault("RAUKF_GYM_THREADS", "1")
+    ap, args = parse_dev_args(
+        __doc__.split("\n\n")[0],
+        os.path.join(REPO, "results", "flatline.md"),
+        "a smoke run (tests): 2 seeds of one scenario of the first seed set, a short speed run; not the benchmark",
+    )
     from raukf_gym.atomic import write_text_atomic
 
     seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS

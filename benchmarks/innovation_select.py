@@ -24,7 +24,6 @@ cross-check only and with W = :data:`CHOSEN_WINDOW_S`, and the mean over the run
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import sys
@@ -36,7 +35,7 @@ sys.path.insert(0, REPO)
 
 import numpy as np  # noqa: E402
 
-from benchmarks.campaign_args import fail, run_set_specs  # noqa: E402
+from benchmarks.campaign_args import fail, parse_dev_args, run_set_specs  # noqa: E402
 from benchmarks.flatline import N_REPEAT, PAIR_TOLERANCE_DEG, RETUNED, two_constants_rows  # noqa: E402
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
 
@@ -210,17 +209,12 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--out", default=os.path.join(REPO, "results", "innovation_select.md"))
-    ap.add_argument("--first", metavar="model:RUN_SET[,option=value]", help="each run of a multi-seed training as the pairs' first filter")
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 seeds of one scenario of the first seed set; not the benchmark")
-    args = ap.parse_args()
-    if args.workers < 1:
-        ap.exit(2, f"error: --workers {args.workers}: at least 1\n")
-    if os.path.isdir(args.out):
-        ap.exit(2, f"error: --out {args.out}: a folder; give a file\n")
-    os.environ.setdefault("RAUKF_GYM_THREADS", "1")
+    ap, args = parse_dev_args(
+        __doc__.split("\n\n")[0],
+        os.path.join(REPO, "results", "innovation_select.md"),
+        "a smoke run (tests): 2 seeds of one scenario of the first seed set; not the benchmark",
+        lambda ap: ap.add_argument("--first", metavar="model:RUN_SET[,option=value]", help="each run of a multi-seed training as the pairs' first filter"),
+    )
     from raukf_gym.atomic import write_text_atomic
 
     first_runs = None

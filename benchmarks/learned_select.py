@@ -27,7 +27,6 @@ each choice believed the better filter). Nothing here is shipped: a development 
 
 from __future__ import annotations
 
-import argparse
 import functools
 import os
 import sys
@@ -39,6 +38,7 @@ sys.path.insert(0, REPO)
 
 import numpy as np  # noqa: E402
 
+from benchmarks.campaign_args import parse_dev_args  # noqa: E402
 from benchmarks.flatline import PAIR_TOLERANCE_DEG, two_constants_rows  # noqa: E402
 from benchmarks.innovation_select import CHOICE_CLASSES, CHOSEN_WINDOW_S, FILTERS, choice_accuracy, flatline_env, innovation_choice  # noqa: E402
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
@@ -204,17 +204,14 @@ def dev_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, selector_
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--out", default=os.path.join(REPO, "results", "learned_select.md"))
-    ap.add_argument("--train-env", default=os.path.relpath(TRAIN_ENV, REPO), help="the env config of the training rollouts (the filter must be the suites' one)")
-    ap.add_argument("--quick", action="store_true", help="a smoke run (tests): 2 rollout chunks, 2 seeds of one scenario of the first seed set; not the benchmark")
-    args = ap.parse_args()
-    if args.workers < 1:
-        ap.exit(2, f"error: --workers {args.workers}: at least 1\n")
-    if os.path.isdir(args.out):
-        ap.exit(2, f"error: --out {args.out}: a folder; give a file\n")
-    os.environ.setdefault("RAUKF_GYM_THREADS", "1")
+    ap, args = parse_dev_args(
+        __doc__.split("\n\n")[0],
+        os.path.join(REPO, "results", "learned_select.md"),
+        "a smoke run (tests): 2 rollout chunks, 2 seeds of one scenario of the first seed set; not the benchmark",
+        lambda ap: ap.add_argument(
+            "--train-env", default=os.path.relpath(TRAIN_ENV, REPO), help="the env config of the training rollouts (the filter must be the suites' one)"
+        ),
+    )
     from raukf_gym.atomic import write_json_atomic, write_text_atomic
     from raukf_gym.envs.config import env_config_from
     from raukf_gym.validation import ConfigError
