@@ -1,7 +1,7 @@
 """A learned choice between the two filters of a cross-checked pair, against the choice by
 innovations, on development seeds only.
 
-    python benchmarks/learned_select.py    # -> results/learned_select.md, results/learned_select/selector.json (about 6 minutes on 2 cores)
+    python benchmarks/learned_select.py    # -> results/learned_select.md, results/learned_select/selector.json (about 5 minutes on 2 cores)
 
 The pair is that of ``benchmarks/innovation_select.py``: the constant re-tuned in the filter with
 the flat-line check first, the guarded shipped constant second, a tolerance of 0.2 deg. Where
