@@ -15,7 +15,8 @@ samples, by seed set (``results/innovation_select.md``). Here a classifier makes
 - features (:data:`FEATURES`): the two filters' records only, samples before the current one for
   the trailing statistics, never truth;
 - label: the first filter's true attitude error is the smaller (truth, a training label only),
-  weighted by the difference of the two squared errors (what a wrong choice adds to the MSE);
+  weighted by the difference of the two squared errors (what a wrong choice adds to the MSE;
+  ``--unweighted``: every example weighs 1);
 - classifier: gradient-boosted trees (:func:`raukf_gym.trees.fit_classifier`), saved as JSON; the
   pair believes the first filter where the probability is at least 0.5.
 
@@ -141,13 +142,14 @@ def rollout_chunk(chunk: int, train_env: str = TRAIN_ENV) -> dict:
     return {"x": np.concatenate(xs), "y": np.concatenate(ys), "w": np.concatenate(ws)}
 
 
-def fit_selector(examples: list[dict], seed: int = 0):
-    """The classifier on every chunk's examples, the weights scaled to a mean of 1."""
+def fit_selector(examples: list[dict], seed: int = 0, weighted: bool = True):
+    """The classifier on every chunk's examples, the weights scaled to a mean of 1 (``weighted``
+    False: every example weighs 1)."""
     from raukf_gym.trees import fit_classifier
 
     x = np.concatenate([e["x"] for e in examples])
     y = np.concatenate([e["y"] for e in examples])
-    w = np.concatenate([e["w"] for e in examples])
+    w = np.concatenate([e["w"] for e in examples]) if weighted else np.ones(len(y))
     return fit_classifier(x, y, w / max(float(np.mean(w)), 1e-300), seed, **TREE_KWARGS), x.shape[0], float(np.mean(y))
 
 
@@ -208,8 +210,9 @@ def main() -> None:
         __doc__.split("\n\n")[0],
         os.path.join(REPO, "results", "learned_select.md"),
         "a smoke run (tests): 2 rollout chunks, 2 seeds of one scenario of the first seed set; not the benchmark",
-        lambda ap: ap.add_argument(
-            "--train-env", default=os.path.relpath(TRAIN_ENV, REPO), help="the env config of the training rollouts (the filter must be the suites' one)"
+        lambda ap: (
+            ap.add_argument("--train-env", default=os.path.relpath(TRAIN_ENV, REPO), help="the env config of the training rollouts (the filter must be the suites' one)"),
+            ap.add_argument("--unweighted", action="store_true", help="every example weighs 1 (default: the difference of the two squared errors)"),
         ),
     )
     from raukf_gym.atomic import write_json_atomic, write_text_atomic
@@ -227,7 +230,7 @@ def main() -> None:
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
         examples = list(pool.map(functools.partial(rollout_chunk, train_env=train_env), range(n_chunks)))
-        selector, n_examples, share_first = fit_selector(examples)
+        selector, n_examples, share_first = fit_selector(examples, weighted=not args.unweighted)
         t_fit = time.perf_counter() - t0
         seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
         labels = [*FILTERS, INNOVATIONS, LEARNED, GATED]
@@ -246,6 +249,7 @@ def main() -> None:
     cmd = (
         "python benchmarks/learned_select.py"
         + (f" --train-env {args.train_env}" if args.train_env != ap.get_default("train_env") else "")
+        + (" --unweighted" if args.unweighted else "")
         + (" --quick" if args.quick else "")
     )
     cmd += f" --out {os.path.relpath(args.out, REPO)}" if args.out != ap.get_default("out") else ""
@@ -258,7 +262,9 @@ def main() -> None:
         f"{CHOSEN_WINDOW_S:g} s (the twenty-second pass), or the one a classifier believes, everywhere or only while either filter's detector "
         "is in its measurement-fault lockout (the script's docstring: gradient-boosted trees "
         f"{TREE_KWARGS}, fitted on {n_examples} disagreeing samples of {n_chunks * CHUNK} episodes of `{os.path.relpath(train_env, REPO)}`, "
-        f"the first filter better on {share_first:.3f} of them; `{os.path.relpath(selector_path, REPO)}`). Its inputs: "
+        f"the first filter better on {share_first:.3f} of them, "
+        + ("every example weighing 1" if args.unweighted else "weighted by the difference of the two squared errors")
+        + f"; `{os.path.relpath(selector_path, REPO)}`). Its inputs: "
         + "; ".join(FEATURES)
         + ". Cells as in `results/innovation_select.md`: the mean RMSE / the reference's, then the mean fault-window maximum / the reference's; "
         "against the shipped constant, then against the re-tuned one. Development seeds only, in no suite.",
