@@ -91,11 +91,10 @@ def variant_records(
     on the samples in either detector's lockout, the filter whose normalised magnitude residual
     (``REC_R``) had the smaller mean square over ``magnitude_window`` samples before (the
     innovations' choice where either has none)."""
-    from raukf_gym.evaluation import attitude_difference_deg, nan_padded, trailing_mean_square
+    from raukf_gym.evaluation import nan_padded, trailing_mean_square
     from raukf_gym.filter import kernel as K
 
     a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
-    agree = attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) <= PAIR_TOLERANCE_DEG
     locked = (a[:, K.REC_PF_LOCKED] > 0.5) | (b[:, K.REC_PF_LOCKED] > 0.5)
     no_skip = np.zeros(n_samples, bool)
     skip = {None: no_skip, "magnitude": no_skip, "lockout": locked, "chi2": (a[:, K.REC_FAULT] > 0.5) | (b[:, K.REC_FAULT] > 0.5)}[left_out]
@@ -110,7 +109,28 @@ def variant_records(
     if held:
         last_free = np.maximum.accumulate(np.where(locked, 0, np.arange(n_samples)))
         choose_first = np.where(locked, np.where(locked[last_free], True, choose_first[last_free]), choose_first)
-    return np.where((agree | (np.isfinite(a[:, K.REC_Q_HAT]) & choose_first))[:, None], a, b)
+    return pair_records(a, b, n_samples, choose_first)
+
+
+def disagreement(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int) -> np.ndarray:
+    """Samples where both filters have an estimate and the two are more than the tolerance apart."""
+    from raukf_gym.evaluation import attitude_difference_deg, nan_padded
+    from raukf_gym.filter import kernel as K
+
+    a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
+    return attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) > PAIR_TOLERANCE_DEG  # NaN: False
+
+
+def pair_records(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int, believe_first: np.ndarray) -> np.ndarray:
+    """:func:`raukf_gym.evaluation.cross_checked_records`' rule with a given choice: the first
+    filter's row where the two estimates agree, or where ``believe_first`` and it has an estimate;
+    else the second's (where the second stopped early, its NaN rows: lost, as there)."""
+    from raukf_gym.evaluation import attitude_difference_deg, nan_padded
+    from raukf_gym.filter import kernel as K
+
+    a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
+    agree = attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) <= PAIR_TOLERANCE_DEG  # NaN: False
+    return np.where((agree | (np.isfinite(a[:, K.REC_Q_HAT]) & believe_first))[:, None], a, b)
 
 
 #: the classes of :func:`choice_accuracy`, in table order
@@ -134,12 +154,12 @@ def choice_accuracy(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: in
     counts as right)]. A sample's class is the kind of the first fault whose metric window (start
     .. end + ``tail_s``, as ``run_metrics``) holds it, else ``"no fault"``; samples where either
     filter has no estimate are left out."""
-    from raukf_gym.evaluation import attitude_difference_deg, nan_padded
+    from raukf_gym.evaluation import nan_padded
     from raukf_gym.filter import kernel as K
     from raukf_gym.sim.faults import GYRO_FAULT_KINDS
 
     a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
-    disagree = attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) > PAIR_TOLERANCE_DEG  # NaN: False
+    disagree = disagreement(a, b, n_samples)
     err_a, err_b = a[:, K.REC_ERR], b[:, K.REC_ERR]
     right = np.where(believe_first, err_a <= err_b, err_b <= err_a)
     t_s = (np.arange(n_samples) + 1) * dt_s

@@ -40,8 +40,8 @@ sys.path.insert(0, REPO)
 import numpy as np  # noqa: E402
 
 from benchmarks.campaign_args import parse_dev_args  # noqa: E402
-from benchmarks.flatline import PAIR_TOLERANCE_DEG, two_constants_rows  # noqa: E402
-from benchmarks.innovation_select import CHOICE_CLASSES, CHOSEN_WINDOW_S, FILTERS, choice_accuracy, flatline_env, innovation_choice  # noqa: E402
+from benchmarks.flatline import two_constants_rows  # noqa: E402
+from benchmarks.innovation_select import CHOICE_CLASSES, CHOSEN_WINDOW_S, FILTERS, choice_accuracy, disagreement, flatline_env, innovation_choice, pair_records  # noqa: E402
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
 
 TRAIN_ENV = os.path.join(REPO, "configs", "scenarios", "train_flatline.yaml")
@@ -111,15 +111,6 @@ def features(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int, dt_s
     return np.nan_to_num(np.stack(cols, axis=1), nan=0.0, posinf=0.0, neginf=0.0)
 
 
-def disagreement(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int) -> np.ndarray:
-    """Samples where both filters have an estimate and they are more than the tolerance apart."""
-    from raukf_gym.evaluation import attitude_difference_deg, nan_padded
-    from raukf_gym.filter import kernel as K
-
-    a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
-    return attitude_difference_deg(a[:, K.REC_Q_HAT : K.REC_Q_HAT + 4], b[:, K.REC_Q_HAT : K.REC_Q_HAT + 4]) > PAIR_TOLERANCE_DEG  # NaN: False
-
-
 def rollout_chunk(chunk: int, train_env: str = TRAIN_ENV) -> dict:
     """One chunk of training episodes of ``train_env``: the examples (features, label, weight) of both filters."""
     from raukf_gym.envs.config import env_config_from
@@ -185,14 +176,7 @@ def dev_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, selector_
         return out
 
     def pair(choices):
-        """Where the two disagree the believed filter's row, else the first's (the second's where the first has none)."""
-        recs = []
-        for a, b, c in zip(first, second, choices, strict=True):
-            a, b = nan_padded(a, n), nan_padded(b, n)
-            take_first = ~disagreement(a, b, n) | c
-            take_first &= np.isfinite(a[:, K.REC_Q_HAT])  # a run that stopped early has no estimate
-            recs.append(np.where(take_first[:, None], a, b))
-        return recs
+        return [pair_records(a, b, n, c) for a, b, c in zip(first, second, choices, strict=True)]
 
     out = [result(lab, runs[lab][1]) for lab in FILTERS]
     by_innovations = [innovation_choice(a, b, n, window) for a, b in zip(first, second, strict=True)]

@@ -555,8 +555,11 @@ def cross_checked_records(
     with ``select_window`` samples, else from the one whose innovations had the smaller mean square
     over that many samples before it, :func:`trailing_mean_square`; the second where either has
     none); and the share of samples from the first. A run that stopped early (numerical divergence)
-    has no estimate for the rest of the episode: its rows there are NaN and the other's are taken
-    (both NaN: lost, as :func:`run_metrics` counts it)."""
+    has no estimate for the rest of the episode and its rows there are NaN: where the first
+    stopped, the second's rows are taken; where the second stopped, its NaN rows are (lost, as
+    :func:`run_metrics` counts it: the pair answers for its second filter's divergence), except
+    that with ``select_window`` the first's are taken while the window still holds samples of
+    the second and the comparison favours the first."""
     from raukf_gym.filter import kernel as K
 
     a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)

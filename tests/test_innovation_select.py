@@ -10,7 +10,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from benchmarks.innovation_select import choice_accuracy, innovation_choice, variant_records  # noqa: E402
+from benchmarks.innovation_select import choice_accuracy, innovation_choice, pair_records, variant_records  # noqa: E402
 from raukf_gym.filter import kernel as K  # noqa: E402
 from raukf_gym.sim.faults import FaultConfig  # noqa: E402
 
@@ -76,3 +76,18 @@ def test_choice_accuracy_counts_where_the_believed_filter_had_the_smaller_error_
     assert got == {"magnetometer fault": [2, 1], "gyro fault": [2, 1], "no fault": [3, 2]}
     stopped = choice_accuracy(first[:4], second, 8, innovation_choice(first[:4], second, 8, 1), faults, 1.0, 1.0)
     assert stopped["no fault"] == [2, 1]  # the first stopped after k = 3: k = 4.. left out
+
+
+def test_pair_records_follow_cross_checked_records_where_a_filter_stopped():
+    """The rule of raukf_gym.evaluation.cross_checked_records with a given choice: agreement or a
+    believed first with an estimate take the first's row; a first that stopped early gives the
+    second's rows, a second that stopped early its NaN rows (lost), as there."""
+    from raukf_gym.evaluation import cross_checked_records
+
+    first, second = _pair(6)
+    believe_first = np.array([True, False, True, False, True, False])
+    assert pair_records(first, second, 6, believe_first)[:, K.REC_ERR].tolist() == [1.0, 2.0, 1.0, 2.0, 1.0, 2.0]
+    assert pair_records(first[:3], second, 6, np.ones(6, bool))[:, K.REC_ERR].tolist() == [1.0, 1.0, 1.0, 2.0, 2.0, 2.0]
+    out = pair_records(first, second[:3], 6, np.zeros(6, bool))[:, K.REC_ERR]
+    assert out[:3].tolist() == [2.0] * 3 and np.isnan(out[3:]).all()
+    np.testing.assert_array_equal(out, cross_checked_records(first, second[:3], 0.2, 6)[0][:, K.REC_ERR])
