@@ -8,7 +8,12 @@ left out) and writes one row per learned policy: the suite and its seeds, the su
 the best constant with its paired p, the worst scenario against the best constant, and which of
 the four targets passed. Where a campaign also runs a second static setting (``constant:...``), a
 candidate passes the 0.85 x and the per-scenario target only if it passes them against both.
-Nothing is recomputed: each cell is the campaign's own ``summary.md``.
+Each cell is the campaign's own ``summary.md``, except one: which way the paired test's signed
+ranks point against each static setting (the summaries before the twenty-fourth pass do not say,
+and a two-sided p under a lower mean can come from a policy worse on most episodes), recomputed
+from the campaign's ``runs.csv`` with the summary's own pairing (:func:`raukf_gym.across_seeds.collapse_runs`,
+:func:`raukf_gym.evaluation.overall`). A 0.85 x PASS whose ranks point against the policy counts as
+a FAIL.
 """
 
 from __future__ import annotations
@@ -37,7 +42,10 @@ SECOND_CONSTANT = {
     "per_scenario": "no scenario more than 5 % worse than constant:",
 }
 _MADE = re.compile(r"Made by `([^`]*)`.*?\((\d{4}-\d{2}-\d{2})\)")
-_RATIO = re.compile(r"ratio ([\d.]+) \(CI of the IQM ([\d.e+-]+)-([\d.e+-]+)\), Wilcoxon p = ([\d.e+-]+) over (\d+) paired episodes, (\d+) training run")
+_RATIO = re.compile(
+    r"ratio ([\d.]+) \(CI of the IQM ([\d.e+-]+)-([\d.e+-]+)\), Wilcoxon p = ([\d.e+-]+) over (\d+) paired episodes"
+    r"(?: \(signed ranks (?:for|against) it: [^)]*\))?, (\d+) training run"
+)
 _WORST = re.compile(r"worst: (\S+) (RMSE|fault-window max) ratio ([\d.]+)")
 _ABOVE = re.compile(r"(\d+) of (\d+) scenarios above")
 
@@ -55,6 +63,25 @@ def seed_role(suite_file: str) -> str:
     if suite_file.startswith("validation"):
         return "selection"
     return "test" if suite_file.startswith("test") else "other"
+
+
+def signed_ranks(runs_csv: str, labels: list[str]) -> dict[str, dict[str, tuple[float, float]]]:
+    """Per learned label, per static setting of the campaign (``best_constant``, ``constant:...``):
+    the paired test's rank sums where the label's RMSE is the lower and where it is the higher,
+    over ``runs_csv``'s episodes (training runs averaged per episode, as the summary pairs them)."""
+    import csv
+
+    from raukf_gym.across_seeds import METRIC_COLUMNS, collapse_runs, static_baselines
+    from raukf_gym.evaluation import overall
+
+    with open(runs_csv, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        r |= {m: float(r[m]) if r.get(m) not in (None, "") else float("nan") for m in METRIC_COLUMNS if m in r}
+        r |= {k: r.get(k) == "True" for k in ("lost", "diverged")} | {"seed": int(r["seed"])}
+    flat = collapse_runs(rows)
+    statics = static_baselines(dict.fromkeys(r["policy"] for r in flat))
+    return {lab: {b: ((o := overall(flat, lab, b))["w_lower"], o["w_higher"]) for b in statics} for lab in labels}
 
 
 def parse_summary(path: str) -> list[dict]:
@@ -89,8 +116,13 @@ def parse_summary(path: str) -> list[dict]:
             if a := _ABOVE.search(measured):
                 row["above"] = f"{a.group(1)} of {a.group(2)}"
     script = re.match(r"python (benchmarks/\S+\.py)", command)
+    runs_csv = os.path.join(os.path.dirname(path), "runs.csv")
+    ranks = signed_ranks(runs_csv, list(rows)) if rows and os.path.exists(runs_csv) else {}
     out = []
     for label, row in rows.items():
+        row["ranks"] = ranks.get(label, {})
+        if any(lower <= higher for lower, higher in row["ranks"].values()) and row.get("constant") == "PASS":
+            row["constant"] = "FAIL"  # a lower mean and p < 0.01 with the ranks against the policy
         for key, verdict in row.get("second", {}).items():
             if verdict == "FAIL":
                 row[key] = "FAIL"
@@ -118,8 +150,8 @@ def parse_summary(path: str) -> list[dict]:
 def table(rows: list[dict]) -> list[str]:
     head = [
         "| campaign | made | suite, seeds per scenario | seeds | learned policy | runs | suite mean x best constant (paired p) "
-        "| worst scenario x best constant | scenarios above 1.05 | targets passed |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| signed ranks: for or against it (lower / higher) | worst scenario x best constant | scenarios above 1.05 | targets passed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     body = []
     for r in sorted(rows, key=lambda r: (r["date"], r["campaign"], r["policy"])):
@@ -128,11 +160,15 @@ def table(rows: list[dict]) -> list[str]:
         failed_second = [k for k, v in r.get("second", {}).items() if v == "FAIL"]
         if failed_second:
             verdict += f" (fails {' and '.join('the 0.85 x' if k == 'constant' else 'the per-scenario' for k in failed_second)} target against the second constant)"
+        ranks = "; ".join(
+            f"{'best constant' if b == 'best_constant' else 'second constant'}: {'for' if lo > hi else 'against'} ({lo:.0f} / {hi:.0f})"
+            for b, (lo, hi) in r.get("ranks", {}).items()
+        )
         body.append(
             f"| `{r['campaign']}` | {r['date']} | `{r['suite']}`, {r['seeds']} | {r['role']} | `{r['policy']}` | {r.get('runs', '')} | "
-            f"{r['ratio']:.3f} (p = {r['p']}) | {r.get('worst', '')} | {r.get('above', '')} | {verdict} |"
+            f"{r['ratio']:.3f} (p = {r['p']}) | {ranks} | {r.get('worst', '')} | {r.get('above', '')} | {verdict} |"
             if "ratio" in r
-            else f"| `{r['campaign']}` | {r['date']} | `{r['suite']}`, {r['seeds']} | {r['role']} | `{r['policy']}` | | | | | {verdict} |"
+            else f"| `{r['campaign']}` | {r['date']} | `{r['suite']}`, {r['seeds']} | {r['role']} | `{r['policy']}` | | | {ranks} | | | {verdict} |"
         )
     return head + body
 
@@ -158,7 +194,9 @@ def main() -> None:
         "",
         f"Made by `python benchmarks/candidates.py` on {time.strftime('%Y-%m-%d')} from the `## Targets` table of every `results/*/summary.md` ({len(rows)} "
         f"learned policies in {len({r['campaign'] for r in rows})} campaigns; {n_all} pass all four targets on the seeds of their "
-        "campaign). Nothing is recomputed: each cell is its campaign's summary. Targets: the suite mean (IQM over training runs) at "
+        "campaign). Each cell is its campaign's summary but the signed ranks, recomputed from its `runs.csv` as the summary pairs the episodes: "
+        "which way the paired test points against each static setting (a 0.85 x PASS with the ranks against the policy counts as a FAIL). "
+        "Targets: the suite mean (IQM over training runs) at "
         "most 0.6 x paper and 0.85 x the best constant, each with paired p < 0.01; no scenario more than 5 % worse than the best "
         "constant (RMSE and fault-window maximum), and against a second constant too where the campaign runs one (`constant:...`); "
         "never worse than paper on the fault-window maximum. Which suite may decide what is "

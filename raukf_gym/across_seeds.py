@@ -186,9 +186,12 @@ def targets(rows: Sequence[dict], acr: dict, learned: str) -> list[dict]:
         out.append(
             {
                 "target": f"suite mean RMSE, IQM over training runs, <= {bound} x {base} (paired p < 0.01)",
-                "passed": bool(ratio <= bound and o["p"] < 0.01 and o["diff"] < 0),
+                # the signed ranks must point the same way as the mean: a two-sided p under a lower mean
+                # can come from a policy that is worse on most episodes and better on a few
+                "passed": bool(ratio <= bound and o["p"] < 0.01 and o["diff"] < 0 and o["w_lower"] > o["w_higher"]),
                 "measured": f"{L['suite_rmse_iqm']:.4g} vs {pol[base]['suite_rmse_iqm']:.4g} deg: ratio {ratio:.3f} "
-                f"(CI of the IQM {L['suite_rmse_iqm_ci'][0]:.4g}-{L['suite_rmse_iqm_ci'][1]:.4g}), Wilcoxon p = {o['p']:.2g} over {o['n']} paired episodes, "
+                f"(CI of the IQM {L['suite_rmse_iqm_ci'][0]:.4g}-{L['suite_rmse_iqm_ci'][1]:.4g}), Wilcoxon p = {o['p']:.2g} over {o['n']} paired episodes "
+                f"(signed ranks {'for' if o['w_lower'] > o['w_higher'] else 'against'} it: {o['w_lower']:.0f} lower, {o['w_higher']:.0f} higher), "
                 f"{L['n_runs']} training runs",
             }
         )

@@ -1086,9 +1086,11 @@ def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
     ``n_undefined``; infinite values ("never") stay in: equal infinities tie, an infinite
     difference takes the largest rank. Values within ``TIE_RTOL`` of each other tie too (float32
     rounding of an action: two policies that set the same values differ by about 1e-7), so the
-    signed-rank test never reads rounding noise as an effect.
+    signed-rank test never reads rounding noise as an effect. ``w_lower``, ``w_higher``: the test's
+    rank sums of the pairs where ``a`` is the lower and where it is the higher (which way a small p
+    points).
     """
-    from scipy.stats import wilcoxon
+    from scipy.stats import rankdata, wilcoxon
 
     a, b = np.asarray(a, float), np.asarray(b, float)
     ok = ~(np.isnan(a) | np.isnan(b))
@@ -1098,10 +1100,15 @@ def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
         d = np.where((a == b) | rounding, 0.0, a - b)
     mean, h = mean_ci(d)
     p = float(wilcoxon(d).pvalue) if d.size >= 2 and np.any(d != 0) else 1.0
+    # which way the signed-rank test points: a two-sided p says that a and b differ, not which is
+    # lower, and the mean can point the other way (a few large differences against many small ones)
+    moved = d[d != 0]
+    ranks = rankdata(np.abs(moved)) if moved.size else moved
+    w_lower, w_higher = float(np.sum(ranks[moved < 0])), float(np.sum(ranks[moved > 0]))
     mb = float(np.mean(b)) if b.size else float("nan")
     with np.errstate(invalid="ignore", divide="ignore"):  # inf / inf ("never" for both) is NaN
         ratio = float(np.mean(a) / mb) if b.size and mb != 0 else float("nan")
-    return {"diff": mean, "diff_ci": h, "p": p, "ratio": ratio, "n": int(d.size), "n_undefined": int((~ok).sum())}
+    return {"diff": mean, "diff_ci": h, "p": p, "ratio": ratio, "n": int(d.size), "n_undefined": int((~ok).sum()), "w_lower": w_lower, "w_higher": w_higher}
 
 
 def summarize(rows: list[dict], baseline: str = "paper") -> dict:

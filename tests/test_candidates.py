@@ -56,3 +56,27 @@ def test_a_second_constant_must_be_passed_too(tmp_path):
     assert table([fails])[-1].endswith("| 2 of 4 (fails the 0.85 x and the per-scenario target against the second constant) |")
     (one,) = parse_summary(_summary(tmp_path, "PASS", "FAIL"))
     assert one["constant"] == "PASS" and one["per_scenario"] == "FAIL"
+
+
+def test_the_signed_ranks_are_read_from_runs_csv_and_can_fail_a_pass(tmp_path):
+    """Beside the summary, ``runs.csv``: on 40 episodes the learned policy is 1 % worse than
+    best_constant on 36 and 1 deg instead of 100 deg on 4, the second constant's every value 1 deg
+    above best_constant's. Against best_constant the 36 small ranks (1..36: 666) outweigh the 4
+    large ones (37..40: 154), so the summary's 0.85 x PASS counts as a FAIL; against the second
+    constant every rank is the learned policy's (820)."""
+    import csv
+
+    path = _summary(tmp_path, "PASS", "PASS")
+    base = [1.0 + 1e-6 * i for i in range(36)] + [100.0 + 1e-6 * i for i in range(4)]
+    learned = [b * 1.01 for b in base[:36]] + [1.0] * 4
+    with open(os.path.join(os.path.dirname(path), "runs.csv"), "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["scenario", "policy", "train_seed", "seed", "attitude_rmse_deg", "lost", "diverged"])
+        w.writeheader()
+        for policy, values in (("paper", [10 * b for b in base]), ("best_constant", base), (SECOND, [b + 1.0 for b in base]), ("learned", learned)):
+            rows = ({"scenario": "A", "policy": policy, "seed": i, "attitude_rmse_deg": v, "lost": False, "diverged": False} for i, v in enumerate(values))
+            w.writerows(r | {"train_seed": ""} for r in rows)
+    (row,) = parse_summary(path)
+    assert row["ranks"] == {"best_constant": (154.0, 666.0), SECOND: (820.0, 0.0)}
+    assert row["constant"] == "FAIL" and row["paper"] == "PASS"
+    line = table([row])[-1]
+    assert "| best constant: against (154 / 666); second constant: for (820 / 0) |" in line and line.endswith("| 3 of 4 |")

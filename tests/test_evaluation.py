@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from raukf_gym import across_seeds
-from raukf_gym.evaluation import campaign_jobs, expand_specs, load_suite
+from raukf_gym.evaluation import campaign_jobs, expand_specs, load_suite, overall
 
 REPO = os.path.join(os.path.dirname(__file__), "..")
 
@@ -185,6 +185,22 @@ def test_targets_hold_the_learned_policy_to_every_static_baseline():
     # ratio 0.296, but the learned policy is worse on all 6 episodes of A, so the paired test misses p < 0.01
     vs_second = got[f"suite mean RMSE, IQM over training runs, <= 0.85 x {second} (paired p < 0.01)"]
     assert not vs_second["passed"] and "vs 0.5237 deg: ratio 0.296" in vs_second["measured"] and "over 12 paired episodes" in vs_second["measured"]
+
+
+def test_the_suite_target_needs_the_signed_ranks_on_the_learned_side():
+    """A lower mean and a two-sided p < 0.01 are not enough: by hand, a learned policy 1 % worse on
+    36 of 40 episodes and 1 deg instead of 100 deg on the other 4 has the mean ratio
+    (36 x 1.01 + 4) / (36 + 400) = 0.093 and Wilcoxon p = 3.6e-4 (exact), but the 36 small ranks (666)
+    outweigh the 4 large ones (154): the test says it is worse, and the target fails."""
+    base = np.r_[np.full(36, 1.0), np.full(4, 100.0)] + np.arange(40) * 1e-6
+    learned = np.r_[base[:36] * 1.01, np.full(4, 1.0)]
+    rows = _rows("paper", "A", base * 10) + _rows("best_constant", "A", base) + _rows("learned", "A", learned, 0)
+    acr = across_seeds.across_seeds(rows, reps=200)
+    got = {x["target"]: x for x in across_seeds.targets(rows, acr, "learned")}
+    vs_best = got["suite mean RMSE, IQM over training runs, <= 0.85 x best_constant (paired p < 0.01)"]
+    o = overall(rows, "learned", "best_constant")
+    assert o["p"] < 0.01 and o["diff"] < 0 and (o["w_lower"], o["w_higher"]) == (154.0, 666.0)
+    assert not vs_best["passed"] and "ratio 0.093" in vs_best["measured"] and "signed ranks against it: 154 lower, 666 higher" in vs_best["measured"]
 
 
 def test_a_multi_seed_training_directory_is_one_policy(tmp_path, trained_run, tiny_env_config):

@@ -141,6 +141,10 @@ def test_paired_test_by_hand():
     assert paired_test(b * (1 + 2.5e-7), b)["p"] == 1.0 and paired_test(b * (1 + 2.5e-7), b)["diff"] == 0.0
     assert paired_test(b * (1 + 1e-4), b)["p"] == pytest.approx(2 / 2**12)
     assert paired_test(np.array([np.inf, 2.0, 3.0]), np.array([1.0, 1.0, 1.0]))["diff"] == np.inf  # "never" against a time does not tie
+    # the rank sums: differences -1, -0.5, -0.1, +9 rank 3, 2, 1 and 4: 6 where a is the lower, 4 where it is the higher
+    r = paired_test(np.array([1.0, 2.0, 3.0, 10.0]), np.array([2.0, 2.5, 3.1, 1.0]))
+    assert (r["w_lower"], r["w_higher"]) == (6.0, 4.0) and r["diff"] > 0  # the mean higher, the ranks lower
+    assert paired_test(b * (1 + 2.5e-7), b)["w_lower"] == paired_test(b * (1 + 2.5e-7), b)["w_higher"] == 0.0  # ties carry no rank
 
 
 def test_evaluate_claims_by_hand():
