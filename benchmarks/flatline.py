@@ -124,6 +124,44 @@ def two_constants_rows(res: list[dict], scenarios: list[str], labels: list[str] 
     return out + [row.replace("| ", "| against the re-tuned constant: ", 1) for row in ratio_rows(by_retuned, labels_retuned, scenarios, on_digits=None)]
 
 
+TEST_SEEDS_PER_SCENARIO = 10  # the test suite's paired seeds per scenario (issue 11's "done when")
+N_TEST_DRAWS = 400  # draws of that many seeds per scenario from a seed set's, for the chance of the target
+
+
+def paired_episode_rows(res: list[dict], scenarios: list[str], labels: list[str], n_draws: int = N_TEST_DRAWS) -> list[str]:
+    """Issue 11's paired test on development seeds: per label, against the shipped and against the
+    re-tuned constant, over every (scenario, seed) episode of ``res``: the two-sided Wilcoxon p of
+    :func:`raukf_gym.evaluation.paired_test` (ties within its tolerance left out), the episodes with
+    the lower and with the higher RMSE, the median per-episode RMSE ratio, and the share of
+    ``n_draws`` draws of :data:`TEST_SEEDS_PER_SCENARIO` seeds per scenario (without
+    replacement, the same draws for every label) on which the suite-mean target holds (ratio of
+    means <= 0.85, p < 0.01, the mean and the signed ranks lower): how often a campaign of the test suite's size would pass it,
+    if the seed set were the population. The ratio of means of :func:`two_constants_rows` can be
+    set by a few lost episodes of the reference; this table is what the target's p reads."""
+    from raukf_gym.evaluation import TIE_RTOL, paired_test
+
+    by = {(r["label"], r["scenario"]): np.asarray(r["rmse"], float) for r in res}
+    n_seeds = min(len(by[("constant", sc)]) for sc in scenarios)
+    rng = np.random.default_rng(0)
+    k = min(TEST_SEEDS_PER_SCENARIO, n_seeds)
+    draws = [np.concatenate([i * n_seeds + rng.choice(n_seeds, k, replace=False) for i in range(len(scenarios))]) for _ in range(n_draws)]
+    rows = [
+        f"| policy | against the shipped constant: p, lower / higher, median ratio; target met in draws of {k} seeds | against the re-tuned constant: the same |",
+        "|---|---|---|",
+    ]
+    for lab in labels:
+        cells = []
+        for ref in ("constant", "re-tuned constant"):
+            a = np.concatenate([by[(lab, sc)][:n_seeds] for sc in scenarios])
+            b = np.concatenate([by[(ref, sc)][:n_seeds] for sc in scenarios])
+            t = paired_test(a, b)
+            moved = np.abs(a - b) > TIE_RTOL * np.maximum(np.abs(a), np.abs(b))
+            met = [(d := paired_test(a[i], b[i]))["p"] < 0.01 and d["diff"] < 0 and d["w_lower"] > d["w_higher"] and d["ratio"] <= 0.85 for i in draws]
+            cells.append(f"{t['p']:.2g}, {int(np.sum(moved & (a < b)))} / {int(np.sum(moved & (a > b)))}, {np.median(a / b):.3f}; {np.mean(met):.2f}")
+        rows.append(f"| {lab} | " + " | ".join(cells) + " |")
+    return rows
+
+
 def holdout_episode_rows() -> list[str]:
     """The constant and the guarded constant, the check off and on, on :data:`HOLDOUT_EPISODE`."""
     from raukf_gym.evaluation import env_config_from, load_suite, policy_from_spec, resolve_input, run_scenario

@@ -15,7 +15,9 @@ output chosen sample by sample. Tables, as in ``results/flatline.md``'s two-cons
 per policy the suite mean RMSE and its ratio to the reference, per scenario the mean RMSE / the
 reference's and the mean fault-window maximum / the reference's, against the shipped constant and
 then against the re-tuned one; then the share of samples taken from the first filter. The
-twenty-second pass of issue 11 chose W = 1000 s here (results/README.md).
+twenty-second pass of issue 11 chose W = 1000 s here (results/README.md). The twenty-fourth pass added the other
+tolerances (:data:`TOLERANCES_DEG`, W = 1000 s) and under each table the paired test over episodes
+(:func:`benchmarks.flatline.paired_episode_rows`).
 
 ``--first model:RUN_SET[,option=value]`` (a multi-seed training): the pairs' first filter is
 each run of the set instead of the re-tuned constant (the guarded shipped constant still second),
@@ -36,13 +38,16 @@ sys.path.insert(0, REPO)
 import numpy as np  # noqa: E402
 
 from benchmarks.campaign_args import fail, parse_dev_args, run_set_specs  # noqa: E402
-from benchmarks.flatline import N_REPEAT, PAIR_TOLERANCE_DEG, RETUNED, two_constants_rows  # noqa: E402
+from benchmarks.flatline import N_REPEAT, N_TEST_DRAWS, PAIR_TOLERANCE_DEG, RETUNED, TEST_SEEDS_PER_SCENARIO, paired_episode_rows, two_constants_rows  # noqa: E402
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
 
 #: label -> spec of each filter run once per episode
 FILTERS = {"constant": "best_constant", "re-tuned constant": f"best_constant:{RETUNED}", "guarded constant": "best_constant,nis_jump=6.3"}
 WINDOWS_S = (300.0, 1000.0, 3000.0)
 CHOSEN_WINDOW_S = 1000.0  # the twenty-second pass's select_window_s
+#: other tolerances [deg] of the pair with W = CHOSEN_WINDOW_S (the twenty-fourth pass): a wider one leaves
+#: the first filter's estimate in place on more of the small disagreements, where the choice is a coin toss
+TOLERANCES_DEG = (0.1, 0.5, 1.0)
 MAGNITUDE_WINDOW_S = 100.0  # [s] the magnitude residual's window in a lockout (a measurement fault moves it at once)
 #: choices that were tried against the magnetometer faults' losses and not shipped (W = CHOSEN_WINDOW_S):
 #: label -> (statistic, held in a lockout, samples left out of the window: None, "lockout" or "chi2"; or
@@ -65,6 +70,10 @@ def pair_label(window_s: float | None, first: str = "") -> str:
     if window_s is None:
         return f"{head}, cross-check only (the second where they disagree)"
     return f"{head}, the smaller innovations over {window_s:g} s where they disagree"
+
+
+def tolerance_label(tolerance_deg: float) -> str:
+    return f"{pair_label(CHOSEN_WINDOW_S)} by more than {tolerance_deg:g} deg"
 
 
 def run_label(seed: int | None) -> str:
@@ -216,6 +225,10 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
                 ]
                 out[-1]["accuracy"] = {c: np.sum([n[c] for n in counts], axis=0).tolist() for c in CHOICE_CLASSES}
     if first_runs is None:
+        for tolerance_deg in TOLERANCES_DEG:
+            window = int(round(CHOSEN_WINDOW_S / cfg.scenario.dt_s))
+            picked = [cross_checked_records(a, b, tolerance_deg, core.n_samples, window) for a, b in zip(firsts[""], second, strict=True)]
+            out.append(result(tolerance_label(tolerance_deg), core, [p[0] for p in picked], float(np.mean([p[1] for p in picked]))))
         window, magnitude_window = (int(round(w / cfg.scenario.dt_s)) for w in (CHOSEN_WINDOW_S, MAGNITUDE_WINDOW_S))
         for lab, (statistic, held, left_out) in VARIANTS.items():
             picked = [variant_records(a, b, core.n_samples, window, statistic, held, left_out, magnitude_window) for a, b in zip(firsts[""], second, strict=True)]
@@ -254,7 +267,7 @@ def main() -> None:
             fail(f"error: {exc}")
     seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
     if first_runs is None:
-        labels = [*FILTERS, *(pair_label(w) for w in (None, *WINDOWS_S)), *VARIANTS]
+        labels = [*FILTERS, *(pair_label(w) for w in (None, *WINDOWS_S)), *(tolerance_label(t) for t in TOLERANCES_DEG), *VARIANTS]
     else:
         labels = [*FILTERS, *(pair_label(w, run_label(seed)) for seed in first_runs for w in (None, CHOSEN_WINDOW_S))]
         labels += [pair_label(w, "mean over the runs:") for w in (None, CHOSEN_WINDOW_S)]
@@ -264,7 +277,14 @@ def main() -> None:
         for name, n, base, extra in seed_sets:
             scenarios = ["unseen_dropout_and_zero"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
             res = [r for f in [pool.submit(run_cell, sc, n, base, extra, first_runs) for sc in scenarios] for r in f.result()]
-            sections += ["", f"## Seed set {name}, {n} seeds per scenario", "", *two_constants_rows(res, scenarios, labels)]
+            sections += [
+                "",
+                f"## Seed set {name}, {n} seeds per scenario",
+                "",
+                *two_constants_rows(res, scenarios, labels),
+                "",
+                *paired_episode_rows(res, scenarios, [k for k in labels if k not in ("constant", "re-tuned constant")], 20 if args.quick else N_TEST_DRAWS),
+            ]
             by = {(r["label"], r["scenario"]): r for r in res}
             for lab in [k for k in labels[len(FILTERS) :] if k not in VARIANTS]:
                 share_rows.append(f"| {name.split(':')[0]} | {lab} | " + " | ".join(f"`{sc}` {by[(lab, sc)]['share']:.3f}" for sc in scenarios) + " |")
@@ -283,6 +303,7 @@ def main() -> None:
             "; also five choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its measurement-fault "
             "lockout; the samples in such a lockout, or those where either filter's chi-square test fired, left out of both windows; in such a lockout, "
             f"the smaller mean square of the normalised magnitude residual over {MAGNITUDE_WINDOW_S:g} s)"
+            f"; and the pair with W = {CHOSEN_WINDOW_S:g} s and a tolerance of {', '.join(f'{t:g}' for t in TOLERANCES_DEG)} deg instead"
         )
     )
     lines = [
@@ -296,7 +317,12 @@ def main() -> None:
         "mean square over the last W s (`,select_window_s=W`)"
         + tried
         + ". Cells: the mean RMSE / the reference's, then the mean fault-window maximum / the reference's where the scenario has a fault; against the shipped "
-        "constant, then against the re-tuned one. Development seeds only, in no suite (the seed sets of `results/jump_guard.md`)."
+        "constant, then against the re-tuned one. "
+        "Under each table, the paired test that issue 11's target reads, over every episode of the seed set: the two-sided Wilcoxon p, the "
+        "episodes with the lower and with the higher RMSE than the reference, the median per-episode RMSE ratio, and the share of "
+        f"{20 if args.quick else N_TEST_DRAWS} draws of {TEST_SEEDS_PER_SCENARIO} seeds per scenario (the test suite's size) from the set's on which "
+        "the suite-mean target holds (ratio of means <= 0.85, p < 0.01, the mean and the signed ranks lower). "
+        "Development seeds only, in no suite (the seed sets of `results/jump_guard.md`)."
         + ("" if first_runs is None else f" Here the pairs' first filter is each run of `{args.first}` (W = {CHOSEN_WINDOW_S:g} s); the mean over runs is per episode."),
         *sections,
         "",

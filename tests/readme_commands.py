@@ -60,6 +60,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/flatline.py": ["--quick"],
         "benchmarks/innovation_select.py": ["--quick"],
         "benchmarks/learned_select.py": ["--quick"],
+        "benchmarks/episode_headroom.py": ["--quick"],
         "benchmarks/candidates.py": [],
     }
     if cmd in scripts:
