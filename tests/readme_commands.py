@@ -61,6 +61,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/innovation_select.py": ["--quick"],
         "benchmarks/learned_select.py": ["--quick"],
         "benchmarks/episode_headroom.py": ["--quick"],
+        "benchmarks/episode_choice.py": ["--quick"],
         "benchmarks/candidates.py": [],
     }
     if cmd in scripts:
