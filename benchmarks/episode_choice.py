@@ -129,8 +129,13 @@ class EpisodeChoicePolicy(SwitchedPolicy):
         self.settings, self.choosers, self.threshold = settings, choosers, threshold
         self.picks: list[str] = []
 
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        if state is None or np.all(episode_start):
+            self.picks = []  # a new episode chooses again
+        return super().predict(observation, state, episode_start, deterministic)
+
     def then_action(self, obs: np.ndarray) -> np.ndarray:
-        if len(self.picks) != obs.shape[0]:
+        if not self.picks:
             x = features(np.array(self.hold_obs))
             prob = np.stack([self.choosers[lab].probability(x) for lab in self.settings], axis=1)
             names = list(self.settings)
@@ -184,7 +189,8 @@ def rollout_chunk(chunk: int, changes: tuple[str, ...]) -> dict:
 
 
 def fit_choosers(examples: list[dict], changes: tuple[str, ...]) -> dict:
-    """Per change, the classifier of "below the re-tuned constant's RMSE" (weights |log10 ratio|, mean 1)."""
+    """Per change, the classifier of "below the re-tuned constant's RMSE" (weights |log10 ratio|, mean 1);
+    a change that is below it on every training episode or on none gets no classifier."""
     from raukf_gym.trees import fit_classifier
 
     x = np.concatenate([e["x"] for e in examples])
@@ -193,6 +199,8 @@ def fit_choosers(examples: list[dict], changes: tuple[str, ...]) -> dict:
     for lab in changes:
         log_ratio = np.log10(np.concatenate([e["rmse"][lab] for e in examples]) / base)
         w = np.abs(log_ratio)
+        if np.all(log_ratio < 0) or not np.any(log_ratio < 0):
+            continue  # one class only: nothing to learn, and the change is never chosen
         out[lab] = fit_classifier(x, log_ratio < 0, w / max(float(np.mean(w)), 1e-300), 0, **TREE_KWARGS)
     return out
 
@@ -236,7 +244,7 @@ def dev_cell(scenario: str, n_seeds: int, base_seed: int, changes: tuple[str, ..
 
     specs = filter_specs(changes)
     retuned = policy_from_spec(specs["re-tuned constant"], cfg)
-    settings = {lab: policy_from_spec(specs[lab], cfg) for lab in changes}
+    settings = {lab: policy_from_spec(specs[lab], cfg) for lab in choosers}
     pair(pair_label("the re-tuned constant", PAIR_TOLERANCE_DEG), kept["re-tuned constant"], PAIR_TOLERANCE_DEG)
     for threshold in THRESHOLDS:
         policy = EpisodeChoicePolicy(retuned, settings, choosers, threshold, cfg.decision_interval_s)

@@ -162,6 +162,16 @@ def paired_episode_rows(res: list[dict], scenarios: list[str], labels: list[str]
     return rows
 
 
+def paired_episode_text(n_draws: int = N_TEST_DRAWS) -> str:
+    """What :func:`paired_episode_rows`' table holds, for a report's header."""
+    return (
+        "Under each table, the paired test that issue 11's target reads, over every episode of the seed set: the two-sided Wilcoxon p, the "
+        "episodes with the lower and with the higher RMSE than the reference, the median per-episode RMSE ratio, and the share of "
+        f"{n_draws} draws of {TEST_SEEDS_PER_SCENARIO} seeds per scenario (the test suite's size) from the set's on which "
+        "the suite-mean target holds (ratio of means <= 0.85, p < 0.01, the mean and the signed ranks lower)."
+    )
+
+
 def holdout_episode_rows() -> list[str]:
     """The constant and the guarded constant, the check off and on, on :data:`HOLDOUT_EPISODE`."""
     from raukf_gym.evaluation import env_config_from, load_suite, policy_from_spec, resolve_input, run_scenario

@@ -38,7 +38,7 @@ sys.path.insert(0, REPO)
 import numpy as np  # noqa: E402
 
 from benchmarks.campaign_args import fail, parse_dev_args, run_set_specs  # noqa: E402
-from benchmarks.flatline import N_REPEAT, N_TEST_DRAWS, PAIR_TOLERANCE_DEG, RETUNED, TEST_SEEDS_PER_SCENARIO, paired_episode_rows, two_constants_rows  # noqa: E402
+from benchmarks.flatline import N_REPEAT, N_TEST_DRAWS, PAIR_TOLERANCE_DEG, RETUNED, paired_episode_rows, paired_episode_text, two_constants_rows  # noqa: E402
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
 
 #: label -> spec of each filter run once per episode
@@ -317,11 +317,7 @@ def main() -> None:
         "mean square over the last W s (`,select_window_s=W`)"
         + tried
         + ". Cells: the mean RMSE / the reference's, then the mean fault-window maximum / the reference's where the scenario has a fault; against the shipped "
-        "constant, then against the re-tuned one. "
-        "Under each table, the paired test that issue 11's target reads, over every episode of the seed set: the two-sided Wilcoxon p, the "
-        "episodes with the lower and with the higher RMSE than the reference, the median per-episode RMSE ratio, and the share of "
-        f"{20 if args.quick else N_TEST_DRAWS} draws of {TEST_SEEDS_PER_SCENARIO} seeds per scenario (the test suite's size) from the set's on which "
-        "the suite-mean target holds (ratio of means <= 0.85, p < 0.01, the mean and the signed ranks lower). "
+        "constant, then against the re-tuned one. " + paired_episode_text(20 if args.quick else N_TEST_DRAWS) + " "
         "Development seeds only, in no suite (the seed sets of `results/jump_guard.md`)."
         + ("" if first_runs is None else f" Here the pairs' first filter is each run of `{args.first}` (W = {CHOSEN_WINDOW_S:g} s); the mean over runs is per episode."),
         *sections,

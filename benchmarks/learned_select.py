@@ -40,7 +40,7 @@ sys.path.insert(0, REPO)
 import numpy as np  # noqa: E402
 
 from benchmarks.campaign_args import parse_dev_args  # noqa: E402
-from benchmarks.flatline import N_TEST_DRAWS, TEST_SEEDS_PER_SCENARIO, paired_episode_rows, two_constants_rows  # noqa: E402
+from benchmarks.flatline import N_TEST_DRAWS, paired_episode_rows, paired_episode_text, two_constants_rows  # noqa: E402
 from benchmarks.innovation_select import CHOICE_CLASSES, CHOSEN_WINDOW_S, FILTERS, choice_accuracy, disagreement, flatline_env, innovation_choice, pair_records  # noqa: E402
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
 
@@ -258,11 +258,7 @@ def main() -> None:
         + f"; `{os.path.relpath(selector_path, REPO)}`). Its inputs: "
         + "; ".join(FEATURES)
         + ". Cells as in `results/innovation_select.md`: the mean RMSE / the reference's, then the mean fault-window maximum / the reference's; "
-        "against the shipped constant, then against the re-tuned one. "
-        "Under each table, the paired test that issue 11's target reads, over every episode of the seed set: the two-sided Wilcoxon p, the "
-        "episodes with the lower and with the higher RMSE than the reference, the median per-episode RMSE ratio, and the share of "
-        f"{20 if args.quick else N_TEST_DRAWS} draws of {TEST_SEEDS_PER_SCENARIO} seeds per scenario (the test suite's size) from the set's on which "
-        "the suite-mean target holds (ratio of means <= 0.85, p < 0.01, the mean and the signed ranks lower). "
+        "against the shipped constant, then against the re-tuned one. " + paired_episode_text(20 if args.quick else N_TEST_DRAWS) + " "
         "Development seeds only, in no suite.",
         *sections,
         "",

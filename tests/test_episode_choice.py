@@ -74,7 +74,8 @@ class _Chooser:
 
 def test_the_choice_takes_the_most_probable_setting_above_the_threshold_else_the_retuned_constant():
     """Slot 0's nis_mean is 0.9, slot 1's 0.6, slot 2's 0.2: chooser a rates them 0.9, 0.6, 0.2,
-    chooser b half that. Threshold 0.5: slots 0 and 1 take a (action 3), slot 2 the re-tuned constant (1)."""
+    chooser b half that. Threshold 0.5: slots 0 and 1 take a (action 3), slot 2 the re-tuned constant (1).
+    A second episode with other observations picks again."""
     settings = {"a": _Fixed(3.0), "b": _Fixed(4.0)}
     p = EpisodeChoicePolicy(_Fixed(1.0), settings, {"a": _Chooser(1.0), "b": _Chooser(0.5)}, 0.5, 100.0)
     level = np.array([0.9, 0.6, 0.2])
@@ -88,6 +89,9 @@ def test_the_choice_takes_the_most_probable_setting_above_the_threshold_else_the
     assert p.picks == ["a", "a", "re-tuned constant"]
     assert a[: p.switch_decision].tolist() == [[1.0] * 3] * p.switch_decision
     assert a[p.switch_decision :].tolist() == [[3.0, 3.0, 1.0]] * 3
+    level[:] = [0.2, 0.2, 0.9]  # the next episode chooses again, from its own observations
+    _run(p, 3, p.switch_decision + 1, obs)
+    assert p.picks == ["re-tuned constant", "re-tuned constant", "a"]
 
 
 def test_paired_episode_rows_by_hand():
