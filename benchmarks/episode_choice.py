@@ -1,7 +1,7 @@
 """A learned choice of the filter's settings once per episode, at the end of the start-up hold,
 on development seeds only.
 
-    python benchmarks/episode_choice.py    # -> results/episode_choice.md, results/episode_choice/choosers.json (about 10 minutes on 2 cores)
+    python benchmarks/episode_choice.py    # -> results/episode_choice.md, results/episode_choice/choosers.json (about 15 minutes on 2 cores)
 
 ``results/episode_headroom.md`` found that no one-parameter change of the re-tuned constant is
 the lower on most episodes, but that the best of them, chosen per episode in hindsight, is about
@@ -25,8 +25,9 @@ lower Q ceiling under an R mismatch). Here a classifier makes that choice withou
   the guarded shipped constant (second), the smaller innovations over 1000 s where they disagree
   (the twenty-second pass's choice, :func:`raukf_gym.evaluation.cross_checked_records`).
 
-Then development seed sets A and B of ``benchmarks/jump_guard.py`` (the validation suite's 11
-scenarios) in the filter with the check: the tables of ``results/episode_headroom.md`` for the
+Then development seed sets A-D of ``benchmarks/jump_guard.py`` (A and B: the validation suite's
+11 scenarios; C and D: a magnetometer fault or a trained gyro fault in every episode; the
+twenty-fourth pass ran C and D after A and B) in the filter with the check: the tables of ``results/episode_headroom.md`` for the
 choice, the paired test against both constants, and the per-scenario ratios of the RMSE and the
 fault-window maximum; beside them the pair of the two constants (the twenty-second pass's, the
 re-tuned one first). Nothing here is shipped: a development measurement.
@@ -209,7 +210,7 @@ def pair_label(first: str, tolerance_deg: float) -> str:
     return f"pair of {first} and the guarded constant, {tolerance_deg:g} deg"
 
 
-def dev_cell(scenario: str, n_seeds: int, base_seed: int, changes: tuple[str, ...], choosers_json: dict) -> list[dict]:
+def dev_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, changes: tuple[str, ...], choosers_json: dict) -> list[dict]:
     """The constants, the switched settings, the choices and their pairs on one scenario's first
     ``n_seeds`` development seeds. Each choice is its own run of :class:`EpisodeChoicePolicy`; its
     RMSE on every episode must be that of the switched run of the setting it picked (checked)."""
@@ -217,7 +218,7 @@ def dev_cell(scenario: str, n_seeds: int, base_seed: int, changes: tuple[str, ..
     from raukf_gym.trees import BoostedTrees
 
     choosers = {lab: BoostedTrees.from_json(j) for lab, j in choosers_json.items()}
-    suite = suite_for(base_seed, False)
+    suite = suite_for(base_seed, extra)
     sc = next(s for s in suite.scenarios if s.name == scenario)
     cfg = flatline_env(suite, sc)
     seeds = suite.scenario_seeds(scenario, n_seeds)
@@ -277,12 +278,12 @@ def main() -> None:
         examples = list(pool.map(functools.partial(rollout_chunk, changes=changes), range(n_chunks)))
         choosers = fit_choosers(examples, changes)
         t_fit = time.perf_counter() - t0
-        seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2])] if args.quick else [(name, n, base) for name, n, base, extra in SEED_SETS if not extra]
+        seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
         choosers_json = {lab: c.to_json() for lab, c in choosers.items()}
         sections = []
-        for name, n, base in seed_sets:
-            scenarios = ["paper_nominal", "r_mismatch"] if args.quick else [s.name for s in suite_for(base, False).scenarios]
-            res = [r for f in [pool.submit(dev_cell, sc, n, base, changes, choosers_json) for sc in scenarios] for r in f.result()]
+        for name, n, base, extra in seed_sets:
+            scenarios = ["paper_nominal", "r_mismatch"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
+            res = [r for f in [pool.submit(dev_cell, sc, n, base, extra, changes, choosers_json) for sc in scenarios] for r in f.result()]
             res = with_hindsight(res, scenarios, changes)
             by = {(r["label"], r["scenario"]): r for r in res}
             choices = [choice_label(t) for t in THRESHOLDS]
