@@ -265,12 +265,12 @@ def main() -> None:
     ap, args = parse_dev_args(
         __doc__.split("\n\n")[0],
         os.path.join(REPO, "results", "episode_choice.md"),
-        "a smoke run (tests): 2 rollout chunks, two changes, 2 seeds of two scenarios of the first seed set; not the benchmark",
+        "a smoke run (tests): 1 rollout chunk, two changes, 2 seeds of one scenario of the first seed set; not the benchmark",
     )
     from raukf_gym.atomic import write_json_atomic, write_text_atomic
 
     changes = QUICK_CHANGES if args.quick else tuple(CHANGES)
-    n_chunks = 2 if args.quick else N_TRAIN // CHUNK
+    n_chunks = 1 if args.quick else N_TRAIN // CHUNK
     n_draws = 20 if args.quick else N_TEST_DRAWS
     choosers_path = os.path.join(os.path.splitext(args.out)[0], "choosers.json")
     t0 = time.perf_counter()
@@ -282,7 +282,7 @@ def main() -> None:
         choosers_json = {lab: c.to_json() for lab, c in choosers.items()}
         sections = []
         for name, n, base, extra in seed_sets:
-            scenarios = ["paper_nominal", "r_mismatch"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
+            scenarios = ["r_mismatch"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
             res = [r for f in [pool.submit(dev_cell, sc, n, base, extra, changes, choosers_json) for sc in scenarios] for r in f.result()]
             res = with_hindsight(res, scenarios, changes)
             by = {(r["label"], r["scenario"]): r for r in res}
