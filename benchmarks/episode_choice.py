@@ -166,10 +166,9 @@ def scored_rmse(rec: np.ndarray, n_samples: int) -> float:
     """RMSE [deg] over the scored window [T/4, T) of a training episode; a sample without an estimate counts as lost."""
     from raukf_gym.evaluation import nan_padded
     from raukf_gym.filter import kernel as K
-    from raukf_gym.metrics import LOST_ERROR_DEG
+    from raukf_gym.metrics import lost_filled
 
-    err = nan_padded(rec, n_samples)[n_samples // 4 :, K.REC_ERR]
-    return float(np.sqrt(np.mean(np.where(np.isfinite(err), err, LOST_ERROR_DEG) ** 2)))
+    return float(np.sqrt(np.mean(lost_filled(nan_padded(rec, n_samples)[n_samples // 4 :, K.REC_ERR]) ** 2)))
 
 
 def rollout_chunk(chunk: int, changes: tuple[str, ...]) -> dict:
