@@ -138,7 +138,7 @@ def paired_episode_rows(res: list[dict], scenarios: list[str], labels: list[str]
     means <= 0.85, p < 0.01, the mean and the signed ranks lower): how often a campaign of the test suite's size would pass it,
     if the seed set were the population. The ratio of means of :func:`two_constants_rows` can be
     set by a few lost episodes of the reference; this table is what the target's p reads."""
-    from raukf_gym.evaluation import TIE_RTOL, paired_test
+    from raukf_gym.evaluation import paired_test
 
     by = {(r["label"], r["scenario"]): np.asarray(r["rmse"], float) for r in res}
     n_seeds = min(len(by[("constant", sc)]) for sc in scenarios)
@@ -155,9 +155,8 @@ def paired_episode_rows(res: list[dict], scenarios: list[str], labels: list[str]
             a = np.concatenate([by[(lab, sc)][:n_seeds] for sc in scenarios])
             b = np.concatenate([by[(ref, sc)][:n_seeds] for sc in scenarios])
             t = paired_test(a, b)
-            moved = np.abs(a - b) > TIE_RTOL * np.maximum(np.abs(a), np.abs(b))
             met = [(d := paired_test(a[i], b[i]))["p"] < 0.01 and d["diff"] < 0 and d["w_lower"] > d["w_higher"] and d["ratio"] <= 0.85 for i in draws]
-            cells.append(f"{t['p']:.2g}, {int(np.sum(moved & (a < b)))} / {int(np.sum(moved & (a > b)))}, {np.median(a / b):.3f}; {np.mean(met):.2f}")
+            cells.append(f"{t['p']:.2g}, {t['n_lower']} / {t['n_higher']}, {np.median(a / b):.3f}; {np.mean(met):.2f}")
         rows.append(f"| {lab} | " + " | ".join(cells) + " |")
     return rows
 

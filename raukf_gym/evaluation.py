@@ -1088,7 +1088,7 @@ def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
     rounding of an action: two policies that set the same values differ by about 1e-7), so the
     signed-rank test never reads rounding noise as an effect. ``w_lower``, ``w_higher``: the test's
     rank sums of the pairs where ``a`` is the lower and where it is the higher (which way a small p
-    points).
+    points); ``n_lower``, ``n_higher``: how many such pairs.
     """
     from scipy.stats import rankdata, wilcoxon
 
@@ -1108,7 +1108,8 @@ def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
     mb = float(np.mean(b)) if b.size else float("nan")
     with np.errstate(invalid="ignore", divide="ignore"):  # inf / inf ("never" for both) is NaN
         ratio = float(np.mean(a) / mb) if b.size and mb != 0 else float("nan")
-    return {"diff": mean, "diff_ci": h, "p": p, "ratio": ratio, "n": int(d.size), "n_undefined": int((~ok).sum()), "w_lower": w_lower, "w_higher": w_higher}
+    return {"diff": mean, "diff_ci": h, "p": p, "ratio": ratio, "n": int(d.size), "n_undefined": int((~ok).sum()), "w_lower": w_lower, "w_higher": w_higher,
+            "n_lower": int(np.sum(moved < 0)), "n_higher": int(np.sum(moved > 0))}
 
 
 def summarize(rows: list[dict], baseline: str = "paper") -> dict:
