@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import os
 import sys
+import tempfile
 
 import numpy as np
 import pytest
@@ -23,11 +25,46 @@ from raukf_gym.sim.trajectory import generate_batch  # noqa: E402
 #: test command's ``--dist loadfile --no-loadscope-reorder`` hands files out in collection order,
 #: two to each worker at the start (the first and third to one, the second and fourth to the
 #: other), then one at a time. The README scripts start on one worker and compile the filter
-#: kernel into the checkout's numba cache; the wheel test starts on the other (it compiles in its
+#: kernel into the checkout's numba cache (:func:`compiled_kernels`); the wheel test starts on the other (it compiles in its
 #: own venv), so that the README commands after it find the kernel compiled instead of compiling it
 #: a second time at once (about 45 s of a worker on a fresh clone). xdist's own order, the files
 #: with the most tests first, would start the README files, which hold few but long tests, near the end.
 SLOW_FILES_FIRST = ("test_readme_scripts.py", "test_wheel.py", "test_campaign.py", "test_readme.py", "filter/test_process_fault.py")
+
+
+#: held while one process compiles the checkout's kernels into its numba cache (keyed by the checkout)
+COMPILE_LOCK = os.path.join(tempfile.gettempdir(), f"raukf_gym_numba_{hashlib.sha1(os.path.abspath(__file__).encode()).hexdigest()[:12]}.lock")
+_compiled = False
+
+
+@pytest.fixture(autouse=True)
+def compiled_kernels(request):
+    """Before a test's first use of the checkout's kernels, compile them once under a lock (one
+    env reset and step: the trajectory, field and filter kernels), so that two workers, or a
+    worker and the process pool it starts, never compile them at the same time from a cold
+    cache: the second waits and loads the cache (about 5 s) instead of compiling it again (about
+    80 s of a core each). The wheel test skips it: it compiles its own venv's copy, meanwhile."""
+    global _compiled
+    if _compiled or request.node.nodeid.startswith("tests/test_wheel.py"):
+        yield
+        return
+    import fcntl
+
+    with open(COMPILE_LOCK, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            import gymnasium as gym
+
+            import raukf_gym  # noqa: F401  (registers the env)
+
+            env = gym.make("raukf_gym/RAUKF-v2")
+            env.reset(seed=0)
+            env.step(env.action_space.sample())
+            env.close()
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    _compiled = True
+    yield
 
 
 def pytest_collection_modifyitems(config, items):

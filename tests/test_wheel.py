@@ -1,10 +1,13 @@
 """A wheel built from the repository works from any directory: it installs only ``raukf_gym``
 (agents and configs inside it), runs the benchmark and makes the env outside the repository.
 
-The wheel goes into a new virtual environment that sees this interpreter's packages
-(``--system-site-packages``, so the test needs no download of torch and friends) and is installed
-with ``--no-deps``; the test checks that ``raukf_gym`` is imported from that venv, not from the
-source tree.
+The wheel goes into a new virtual environment that sees this interpreter's packages (so the test
+needs no download of torch and friends: ``--system-site-packages`` where this interpreter is the
+system one, and a ``.pth`` file naming its site-packages where it is itself a venv, as on a fresh
+CI machine, since ``--system-site-packages`` then reaches the base interpreter's only) and is
+installed with ``--no-deps``; the test checks that ``raukf_gym`` is imported from that venv, not
+from the source tree (a path in a ``.pth`` file is not a site directory: the source tree's
+editable-install hook there is not run).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import glob
 import os
 import subprocess
 import sys
+import sysconfig
 import zipfile
 
 import pytest
@@ -29,6 +33,10 @@ def wheel_venv(tmp_path_factory):
     (whl,) = glob.glob(str(tmp / "dist" / "*.whl"))
     venv = tmp / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
+    parent = dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))
+    (site_dir,) = glob.glob(str(venv / "lib" / "python*" / "site-packages"))
+    with open(os.path.join(site_dir, "_raukf_test_parent.pth"), "w") as fh:
+        fh.write("".join(f"{p}\n" for p in parent))
     r = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q", "--no-deps", whl], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]
     outside = tmp / "elsewhere"
