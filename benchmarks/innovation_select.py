@@ -17,7 +17,8 @@ reference's and the mean fault-window maximum / the reference's, against the shi
 then against the re-tuned one; then the share of samples taken from the first filter. The
 twenty-second pass of issue 11 chose W = 1000 s here (results/README.md). The twenty-fourth pass added the other
 tolerances (:data:`TOLERANCES_DEG`, W = 1000 s) and under each table the paired test over episodes
-(:func:`benchmarks.flatline.paired_episode_rows`).
+(:func:`benchmarks.flatline.paired_episode_rows`); the twenty-fifth the two margins on the first filter's lead
+(:data:`MARGINS`).
 
 ``--first model:RUN_SET[,option=value]`` (a multi-seed training): the pairs' first filter is
 each run of the set instead of the re-tuned constant (the guarded shipped constant still second),
@@ -49,19 +50,24 @@ CHOSEN_WINDOW_S = 1000.0  # the twenty-second pass's select_window_s
 #: the first filter's estimate in place on more of the small disagreements, where the choice is a coin toss
 TOLERANCES_DEG = (0.1, 0.5, 1.0)
 MAGNITUDE_WINDOW_S = 100.0  # [s] the magnitude residual's window in a lockout (a measurement fault moves it at once)
+#: margins of the twenty-fifth pass: the first filter only where its innovations' mean square is below (1 - margin) x the
+#: second's, so that a first filter still converging or following a fault is not believed on a near tie
+MARGINS = (0.01, 0.1)
 #: choices that were tried against the magnetometer faults' losses and not shipped (W = CHOSEN_WINDOW_S):
 #: label -> (statistic, held in a lockout, samples left out of the window: None, "lockout" or "chi2"; or
-#: "magnitude": in a lockout, the choice by the magnitude residual instead)
+#: "magnitude": in a lockout, the choice by the magnitude residual instead; the margin)
 VARIANTS = {
-    f"pair, the smaller mean NIS over {CHOSEN_WINDOW_S:g} s where they disagree": ("nis", False, None),
-    f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, the choice held while either detector is locked out": ("innovation", True, None),
-    f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, samples in either detector's lockout left out": ("innovation", False, "lockout"),
-    f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, samples where either chi-square test fired left out": ("innovation", False, "chi2"),
+    f"pair, the smaller mean NIS over {CHOSEN_WINDOW_S:g} s where they disagree": ("nis", False, None, 0.0),
+    f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, the choice held while either detector is locked out": ("innovation", True, None, 0.0),
+    f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, samples in either detector's lockout left out": ("innovation", False, "lockout", 0.0),
+    f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, samples where either chi-square test fired left out": ("innovation", False, "chi2", 0.0),
     f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, in either detector's lockout the smaller magnitude residual over {MAGNITUDE_WINDOW_S:g} s": (
         "innovation",
         False,
         "magnitude",
+        0.0,
     ),
+    **{f"pair, the first where its innovations over {CHOSEN_WINDOW_S:g} s are below {1 - m:g} x the second's": ("innovation", False, None, m) for m in MARGINS},
 }
 
 
@@ -89,6 +95,7 @@ def variant_records(
     held: bool,
     left_out: str | None = None,
     magnitude_window: int = 1,
+    margin: float = 0.0,
 ) -> np.ndarray:
     """:func:`raukf_gym.evaluation.cross_checked_records` with ``select_window`` and another
     choice where the two disagree: the smaller trailing mean NIS instead of the innovations'
@@ -99,7 +106,8 @@ def variant_records(
     (``"chi2"``) left out of both windows, as a dropped sample is; or (``left_out`` ``"magnitude"``)
     on the samples in either detector's lockout, the filter whose normalised magnitude residual
     (``REC_R``) had the smaller mean square over ``magnitude_window`` samples before (the
-    innovations' choice where either has none)."""
+    innovations' choice where either has none); and/or (``margin`` > 0) the first only where its
+    statistic is at most (1 - ``margin``) x the second's."""
     from raukf_gym.evaluation import nan_padded, trailing_mean_square
     from raukf_gym.filter import kernel as K
 
@@ -111,7 +119,7 @@ def variant_records(
         ms_a, ms_b = (trailing_mean_square(np.where(skip, np.nan, np.sqrt(r[:, K.REC_NIS]))[:, None], window) for r in (a, b))
     else:
         ms_a, ms_b = (trailing_mean_square(np.where(skip[:, None], np.nan, r[:, K.REC_INNOV : K.REC_INNOV + 3]), window) for r in (a, b))
-    choose_first = ms_a <= ms_b
+    choose_first = ms_a <= (1.0 - margin) * ms_b
     if left_out == "magnitude":  # attitude-free: following a faulty measurement with the attitude leaves it large, taking it into b_m shrinks it
         mr_a, mr_b = (trailing_mean_square(r[:, K.REC_R : K.REC_R + 1], magnitude_window) for r in (a, b))
         choose_first = np.where(locked & np.isfinite(mr_a) & np.isfinite(mr_b), mr_a <= mr_b, choose_first)  # no residual (a dropout): the innovations
@@ -230,8 +238,8 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
             picked = [cross_checked_records(a, b, tolerance_deg, core.n_samples, window) for a, b in zip(firsts[""], second, strict=True)]
             out.append(result(tolerance_label(tolerance_deg), core, [p[0] for p in picked], float(np.mean([p[1] for p in picked]))))
         window, magnitude_window = (int(round(w / cfg.scenario.dt_s)) for w in (CHOSEN_WINDOW_S, MAGNITUDE_WINDOW_S))
-        for lab, (statistic, held, left_out) in VARIANTS.items():
-            picked = [variant_records(a, b, core.n_samples, window, statistic, held, left_out, magnitude_window) for a, b in zip(firsts[""], second, strict=True)]
+        for lab, (statistic, held, left_out, margin) in VARIANTS.items():
+            picked = [variant_records(a, b, core.n_samples, window, statistic, held, left_out, magnitude_window, margin) for a, b in zip(firsts[""], second, strict=True)]
             out.append(result(lab, core, picked))
     else:  # the mean over the runs, episode by episode
         for window_s in windows:
@@ -300,9 +308,10 @@ def main() -> None:
         ""
         if first_runs is not None
         else (
-            "; also five choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its measurement-fault "
+            "; also seven choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its measurement-fault "
             "lockout; the samples in such a lockout, or those where either filter's chi-square test fired, left out of both windows; in such a lockout, "
-            f"the smaller mean square of the normalised magnitude residual over {MAGNITUDE_WINDOW_S:g} s)"
+            f"the smaller mean square of the normalised magnitude residual over {MAGNITUDE_WINDOW_S:g} s; the first filter only where its innovations' "
+            f"mean square is below {' or '.join(f'{1 - m:g}' for m in MARGINS)} x the second's)"
             f"; and the pair with W = {CHOSEN_WINDOW_S:g} s and a tolerance of {', '.join(f'{t:g}' for t in TOLERANCES_DEG)} deg instead"
         )
     )

@@ -91,3 +91,16 @@ def test_pair_records_follow_cross_checked_records_where_a_filter_stopped():
     out = pair_records(first, second[:3], 6, np.zeros(6, bool))[:, K.REC_ERR]
     assert out[:3].tolist() == [2.0] * 3 and np.isnan(out[3:]).all()
     np.testing.assert_array_equal(out, cross_checked_records(first, second[:3], 0.2, 6)[0][:, K.REC_ERR])
+
+
+def test_a_margin_believes_the_first_only_on_a_clear_lead():
+    """Window 1: sample k reads sample k-1's innovations. First filter: 1.0, 0.99, 0.5, 1.0, 1.0;
+    second: 1.0 throughout, so k = 1..4 read mean squares 1.0, 0.9801, 0.25, 1.0 against 1.0.
+    Without a margin the first is believed from k=1 on (at most the second's, ties included). With
+    a margin of 0.1 (below 0.9 x the second's) only at k=3; the ties (k=1, k=4) and the 2 % lead
+    (k=2) go to the second. Sample 0 has no innovations before it: the second."""
+    first, second = _pair(5)
+    first[:, K.REC_INNOV] = [1.0, 0.99, 0.5, 1.0, 1.0]
+    second[:, K.REC_INNOV] = 1.0
+    assert variant_records(first, second, 5, 1, "innovation", False)[:, K.REC_ERR].tolist() == [2.0, 1.0, 1.0, 1.0, 1.0]
+    assert variant_records(first, second, 5, 1, "innovation", False, margin=0.1)[:, K.REC_ERR].tolist() == [2.0, 2.0, 2.0, 1.0, 2.0]
