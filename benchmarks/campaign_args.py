@@ -59,6 +59,15 @@ def parse_dev_args(
     return ap, args
 
 
+def dev_command(ap: argparse.ArgumentParser, args: argparse.Namespace, script: str, options: str = "") -> str:
+    """The command that made a development script's file, for its header: ``python
+    benchmarks/SCRIPT``, then ``options`` (the script's own flags as given, each with a leading
+    space), ``--quick`` if set and ``--out`` where it is not the default (relative to the repository)."""
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    cmd = f"python benchmarks/{script}{options}" + (" --quick" if args.quick else "")
+    return cmd + (f" --out {os.path.relpath(args.out, repo)}" if args.out != ap.get_default("out") else "")
+
+
 def scenario_episodes(suite_path: str, scenario: str, n_seeds: int):
     """The suite, its scenario named ``scenario`` and that scenario's first ``n_seeds`` seeds."""
     from raukf_gym.evaluation import load_suite

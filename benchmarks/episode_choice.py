@@ -46,7 +46,7 @@ sys.path.insert(0, REPO)
 
 import numpy as np  # noqa: E402
 
-from benchmarks.campaign_args import parse_dev_args  # noqa: E402
+from benchmarks.campaign_args import dev_command, parse_dev_args  # noqa: E402
 from benchmarks.episode_headroom import CHANGES, HINDSIGHT, filter_specs, scenario_rows, with_hindsight  # noqa: E402
 from benchmarks.flatline import N_TEST_DRAWS, PAIR_TOLERANCE_DEG, TEST_SEEDS_PER_SCENARIO, paired_episode_rows, two_constants_rows  # noqa: E402
 from benchmarks.innovation_select import CHOSEN_WINDOW_S, flatline_env  # noqa: E402
@@ -317,8 +317,7 @@ def main() -> None:
                 *pick_rows,
             ]
     el = time.perf_counter() - t0
-    cmd = "python benchmarks/episode_choice.py" + (" --quick" if args.quick else "")
-    cmd += f" --out {os.path.relpath(args.out, REPO)}" if args.out != ap.get_default("out") else ""
+    cmd = dev_command(ap, args, "episode_choice.py")
     lines = [
         "# A learned choice of the settings once per episode (development seeds)",
         "",

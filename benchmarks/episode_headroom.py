@@ -31,7 +31,7 @@ sys.path.insert(0, REPO)
 
 import numpy as np  # noqa: E402
 
-from benchmarks.campaign_args import parse_dev_args  # noqa: E402
+from benchmarks.campaign_args import dev_command, parse_dev_args  # noqa: E402
 from benchmarks.flatline import N_TEST_DRAWS, RETUNED, TEST_SEEDS_PER_SCENARIO, paired_episode_rows  # noqa: E402
 from benchmarks.innovation_select import flatline_env  # noqa: E402
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
@@ -130,8 +130,7 @@ def main() -> None:
                 *paired_episode_rows(res, scenarios, ["re-tuned constant", *changes, HINDSIGHT], n_draws),
             ]
     el = time.perf_counter() - t0
-    cmd = "python benchmarks/episode_headroom.py" + (" --quick" if args.quick else "")
-    cmd += f" --out {os.path.relpath(args.out, REPO)}" if args.out != ap.get_default("out") else ""
+    cmd = dev_command(ap, args, "episode_headroom.py")
     lines = [
         "# Per-episode headroom under the re-tuned constant (development seeds)",
         "",

@@ -37,7 +37,7 @@ sys.path.insert(0, REPO)
 
 import numpy as np  # noqa: E402
 
-from benchmarks.campaign_args import parse_dev_args, ratio_rows  # noqa: E402
+from benchmarks.campaign_args import dev_command, parse_dev_args, ratio_rows  # noqa: E402
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
 
 N_REPEAT = 5  # the shipped *_flatline envs' filter.flatline_samples
@@ -233,8 +233,7 @@ def main() -> None:
                 kinds = sorted({k for r in res if r["label"] == lab for k, _ in r["onsets"]})
                 onset_rows.append(f"| {name.split(':')[0]} | {lab} | {', '.join(kinds) or '-'} | {sum(hits)} of {len(hits)} |")
     el = time.perf_counter() - t0
-    cmd = "python benchmarks/flatline.py" + (" --quick" if args.quick else "")
-    cmd += f" --out {os.path.relpath(args.out, REPO)}" if args.out != ap.get_default("out") else ""
+    cmd = dev_command(ap, args, "flatline.py")
     lines = [
         "# The flat-line check on the constant and on the guarded constant (development seeds)",
         "",

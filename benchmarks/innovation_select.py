@@ -38,7 +38,7 @@ sys.path.insert(0, REPO)
 
 import numpy as np  # noqa: E402
 
-from benchmarks.campaign_args import fail, parse_dev_args, run_set_specs  # noqa: E402
+from benchmarks.campaign_args import dev_command, fail, parse_dev_args, run_set_specs  # noqa: E402
 from benchmarks.flatline import N_REPEAT, N_TEST_DRAWS, PAIR_TOLERANCE_DEG, RETUNED, paired_episode_rows, paired_episode_text, two_constants_rows  # noqa: E402
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
 
@@ -302,8 +302,7 @@ def main() -> None:
                     cells = [f"{acc[c][1] / acc[c][0]:.3f} of {acc[c][0]}" if acc[c][0] else "-" for c in CHOICE_CLASSES]
                     accuracy_rows.append(f"| {name.split(':')[0]} | `{sc}` | " + " | ".join(cells) + " |")
     el = time.perf_counter() - t0
-    cmd = "python benchmarks/innovation_select.py" + (f" --first {args.first}" if args.first else "") + (" --quick" if args.quick else "")
-    cmd += f" --out {os.path.relpath(args.out, REPO)}" if args.out != ap.get_default("out") else ""
+    cmd = dev_command(ap, args, "innovation_select.py", f" --first {args.first}" if args.first else "")
     tried = (
         ""
         if first_runs is not None

@@ -39,7 +39,7 @@ sys.path.insert(0, REPO)
 
 import numpy as np  # noqa: E402
 
-from benchmarks.campaign_args import parse_dev_args  # noqa: E402
+from benchmarks.campaign_args import dev_command, parse_dev_args  # noqa: E402
 from benchmarks.flatline import N_TEST_DRAWS, paired_episode_rows, paired_episode_text, two_constants_rows  # noqa: E402
 from benchmarks.innovation_select import CHOICE_CLASSES, CHOSEN_WINDOW_S, FILTERS, choice_accuracy, disagreement, flatline_env, innovation_choice, pair_records  # noqa: E402
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
@@ -237,13 +237,8 @@ def main() -> None:
                     cells = [f"{acc[c][1] / acc[c][0]:.3f} of {acc[c][0]}" if acc[c][0] else "-" for c in CHOICE_CLASSES]
                     accuracy_rows.append(f"| {name.split(':')[0]} | {lab.partition(', ')[2]} | `{sc}` | " + " | ".join(cells) + " |")
     el = time.perf_counter() - t0
-    cmd = (
-        "python benchmarks/learned_select.py"
-        + (f" --train-env {args.train_env}" if args.train_env != ap.get_default("train_env") else "")
-        + (" --unweighted" if args.unweighted else "")
-        + (" --quick" if args.quick else "")
-    )
-    cmd += f" --out {os.path.relpath(args.out, REPO)}" if args.out != ap.get_default("out") else ""
+    options = (f" --train-env {args.train_env}" if args.train_env != ap.get_default("train_env") else "") + (" --unweighted" if args.unweighted else "")
+    cmd = dev_command(ap, args, "learned_select.py", options)
     lines = [
         "# A learned choice between the two filters of a cross-checked pair (development seeds)",
         "",
