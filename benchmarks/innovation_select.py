@@ -18,7 +18,8 @@ then against the re-tuned one; then the share of samples taken from the first fi
 twenty-second pass of issue 11 chose W = 1000 s here (results/README.md). The twenty-fourth pass added the other
 tolerances (:data:`TOLERANCES_DEG`, W = 1000 s) and under each table the paired test over episodes
 (:func:`benchmarks.flatline.paired_episode_rows`); the twenty-fifth the two margins on the first filter's lead
-(:data:`MARGINS`).
+(:data:`MARGINS`); the twenty-sixth the samples of a flag on the second filter's magnitude residual left out of
+both windows (:func:`magnitude_flags`, :func:`flag_left_out_choice`), with how often that choice believed the better filter.
 
 ``--first model:RUN_SET[,option=value]`` (a multi-seed training): the pairs' first filter is
 each run of the set instead of the re-tuned constant (the guarded shipped constant still second),
@@ -69,6 +70,81 @@ VARIANTS = {
     ),
     **{f"pair, the first where its innovations over {CHOSEN_WINDOW_S:g} s are below {1 - m:g} x the second's": ("innovation", False, None, m) for m in MARGINS},
 }
+
+
+#: the twenty-sixth pass's choice: the samples of a magnetometer fault that the second filter's normalised magnitude
+#: residual (``REC_R``: attitude-free, about N(0, 1) on healthy data) shows are left out of both innovation windows,
+#: so that the filter which followed the faulty measurement (small innovations while it lasts) is not believed after it.
+#: A flag starts where the residual's mean over MAG_FLAG_SAMPLES samples is beyond MAG_FLAG_ON_SIGMA of its own
+#: sigmas (1 / sqrt(samples) each), reaching back over those samples, and ends where the mean is back within
+#: MAG_FLAG_OFF_SIGMA, or after MAG_FLAG_LONGEST_S; none before MAG_FLAG_FROM_S (the bias estimates still converging).
+MAG_FLAG_SAMPLES = 20
+MAG_FLAG_ON_SIGMA = 8.0
+MAG_FLAG_OFF_SIGMA = 4.0
+MAG_FLAG_FROM_S = 3000.0
+MAG_FLAG_LONGEST_S = 3000.0
+MAG_FLAG_LABEL = (
+    f"pair, the smaller innovations over {CHOSEN_WINDOW_S:g} s, the samples of a magnitude-residual flag of the second filter "
+    f"({MAG_FLAG_SAMPLES}-sample mean beyond {MAG_FLAG_ON_SIGMA:g} sigma, until within {MAG_FLAG_OFF_SIGMA:g}) left out"
+)
+
+
+def magnitude_flags(r: np.ndarray, samples: int, on_sigma: float, off_sigma: float, first: int, longest: int) -> list[tuple[int, int, int]]:
+    """Flags on a normalised magnitude residual ``r (n,)`` (NaN without a measurement): segments
+    ``(start, detected, end)`` (samples ``start .. end - 1``, known from sample ``detected`` on).
+    At sample k >= ``first`` (and >= 2 ``samples``) outside a flag, a flag is detected where the mean
+    of ``r`` over samples ``k - samples + 1 .. k`` (those with a value) is beyond ``on_sigma /
+    sqrt(samples)``; it starts at ``k - samples`` and ends at the first sample whose mean is back within
+    ``off_sigma / sqrt(samples)``, or ``longest`` samples after its start (where the mean is still
+    beyond ``on_sigma``, the next sample detects a new flag)."""
+    n = len(r)
+    ok = np.isfinite(r)
+    total = np.concatenate([[0.0], np.cumsum(np.where(ok, r, 0.0))])
+    count = np.concatenate([[0], np.cumsum(ok)])
+    k_all = np.arange(n)
+    lo = np.maximum(k_all + 1 - samples, 0)
+    m = count[k_all + 1] - count[lo]
+    mean = np.where(m > 0, (total[k_all + 1] - total[lo]) / np.maximum(m, 1), np.nan)
+    on, off = on_sigma / np.sqrt(samples), off_sigma / np.sqrt(samples)
+    out, k = [], max(int(first), 2 * samples)
+    while k < n:
+        if np.isfinite(mean[k]) and abs(mean[k]) > on:
+            start, j = k - samples, k
+            while j < n and j - start < longest and not (np.isfinite(mean[j]) and abs(mean[j]) <= off):
+                j += 1
+            out.append((start, k, j))
+            k = j + 1
+        else:
+            k += 1
+    return out
+
+
+def flag_left_out_choice(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int, window: int, flags: list[tuple[int, int, int]]) -> np.ndarray:
+    """Per sample, True where the first filter's innovations had the smaller mean square over the
+    ``window`` samples before it, the samples of ``flags`` (:func:`magnitude_flags`) left out of
+    both windows from the sample each flag was detected on (so the choice reads nothing it could
+    not have known then); where a window holds no sample left, the choice with nothing left out."""
+    from raukf_gym.evaluation import nan_padded, trailing_mean_square
+    from raukf_gym.filter import kernel as K
+
+    a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
+    ea, eb = a[:, K.REC_INNOV : K.REC_INNOV + 3], b[:, K.REC_INNOV : K.REC_INNOV + 3]
+    plain = trailing_mean_square(ea, window) <= trailing_mean_square(eb, window)
+
+    def choice(skip: np.ndarray) -> np.ndarray:
+        ms_a, ms_b = (trailing_mean_square(np.where(skip[:, None], np.nan, e), window) for e in (ea, eb))
+        return np.where(np.isfinite(ms_a) & np.isfinite(ms_b), ms_a <= ms_b, plain)
+
+    skip = np.zeros(n_samples, bool)
+    for start, _, end in flags:
+        skip[start:end] = True
+    out = choice(skip)
+    for start, detected, _ in flags:  # before its detection, a flag's samples so far were not known to be faulty
+        if detected > start:
+            known = skip.copy()
+            known[start:detected] = False
+            out[start:detected] = choice(known)[start:detected]
+    return out
 
 
 def pair_label(window_s: float | None, first: str = "") -> str:
@@ -199,7 +275,8 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
     """The three filters of :data:`FILTERS` and the pairs of the re-tuned and the guarded constant
     on one scenario's first ``n_seeds`` seeds, in the filter with the check; with ``first_runs``
     (training seed -> spec), the pairs of each run and the guarded constant instead."""
-    from raukf_gym.evaluation import cross_checked_records, policy_from_spec, run_episodes, run_metrics, scenario_draw
+    from raukf_gym.evaluation import cross_checked_records, nan_padded, policy_from_spec, run_episodes, run_metrics, scenario_draw
+    from raukf_gym.filter import kernel as K
 
     suite = suite_for(base_seed, extra)
     sc = next(s for s in suite.scenarios if s.name == scenario)
@@ -241,6 +318,16 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
         for lab, (statistic, held, left_out, margin) in VARIANTS.items():
             picked = [variant_records(a, b, core.n_samples, window, statistic, held, left_out, magnitude_window, margin) for a, b in zip(firsts[""], second, strict=True)]
             out.append(result(lab, core, picked))
+        first_flag, longest = (int(round(s / cfg.scenario.dt_s)) for s in (MAG_FLAG_FROM_S, MAG_FLAG_LONGEST_S))
+        picked, counts = [], []
+        for a, b, scen in zip(firsts[""], second, core.scenarios, strict=True):
+            r_second = nan_padded(b, core.n_samples)[:, K.REC_R]
+            flags = magnitude_flags(r_second, MAG_FLAG_SAMPLES, MAG_FLAG_ON_SIGMA, MAG_FLAG_OFF_SIGMA, first_flag, longest)
+            believe_first = flag_left_out_choice(a, b, core.n_samples, window, flags)
+            picked.append(pair_records(a, b, core.n_samples, believe_first))
+            counts.append(choice_accuracy(a, b, core.n_samples, believe_first, scen.faults, cfg.scenario.dt_s, sc.fault_tail_s))
+        out.append(result(MAG_FLAG_LABEL, core, picked))
+        out[-1]["accuracy"] = {c: np.sum([n[c] for n in counts], axis=0).tolist() for c in CHOICE_CLASSES}
     else:  # the mean over the runs, episode by episode
         for window_s in windows:
             per_run = [r for r in out if r["label"] in {pair_label(window_s, run_label(seed)) for seed in first_runs}]
@@ -275,7 +362,7 @@ def main() -> None:
             fail(f"error: {exc}")
     seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
     if first_runs is None:
-        labels = [*FILTERS, *(pair_label(w) for w in (None, *WINDOWS_S)), *(tolerance_label(t) for t in TOLERANCES_DEG), *VARIANTS]
+        labels = [*FILTERS, *(pair_label(w) for w in (None, *WINDOWS_S)), *(tolerance_label(t) for t in TOLERANCES_DEG), *VARIANTS, MAG_FLAG_LABEL]
     else:
         labels = [*FILTERS, *(pair_label(w, run_label(seed)) for seed in first_runs for w in (None, CHOSEN_WINDOW_S))]
         labels += [pair_label(w, "mean over the runs:") for w in (None, CHOSEN_WINDOW_S)]
@@ -294,23 +381,27 @@ def main() -> None:
                 *paired_episode_rows(res, scenarios, [k for k in labels if k not in ("constant", "re-tuned constant")], 20 if args.quick else N_TEST_DRAWS),
             ]
             by = {(r["label"], r["scenario"]): r for r in res}
-            for lab in [k for k in labels[len(FILTERS) :] if k not in VARIANTS]:
+            for lab in [k for k in labels[len(FILTERS) :] if k not in VARIANTS and k != MAG_FLAG_LABEL]:
                 share_rows.append(f"| {name.split(':')[0]} | {lab} | " + " | ".join(f"`{sc}` {by[(lab, sc)]['share']:.3f}" for sc in scenarios) + " |")
             if first_runs is None:
                 for sc in scenarios:
-                    acc = by[(pair_label(CHOSEN_WINDOW_S), sc)]["accuracy"]
-                    cells = [f"{acc[c][1] / acc[c][0]:.3f} of {acc[c][0]}" if acc[c][0] else "-" for c in CHOICE_CLASSES]
-                    accuracy_rows.append(f"| {name.split(':')[0]} | `{sc}` | " + " | ".join(cells) + " |")
+                    for choice, lab in (("innovations", pair_label(CHOSEN_WINDOW_S)), ("magnitude flag left out", MAG_FLAG_LABEL)):
+                        acc = by[(lab, sc)]["accuracy"]
+                        cells = [f"{acc[c][1] / acc[c][0]:.3f} of {acc[c][0]}" if acc[c][0] else "-" for c in CHOICE_CLASSES]
+                        accuracy_rows.append(f"| {name.split(':')[0]} | `{sc}` | {choice} | " + " | ".join(cells) + " |")
     el = time.perf_counter() - t0
     cmd = dev_command(ap, args, "innovation_select.py", f" --first {args.first}" if args.first else "")
     tried = (
         ""
         if first_runs is not None
         else (
-            "; also seven choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its measurement-fault "
+            "; also eight choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its measurement-fault "
             "lockout; the samples in such a lockout, or those where either filter's chi-square test fired, left out of both windows; in such a lockout, "
             f"the smaller mean square of the normalised magnitude residual over {MAGNITUDE_WINDOW_S:g} s; the first filter only where its innovations' "
-            f"mean square is below {' or '.join(f'{1 - m:g}' for m in MARGINS)} x the second's)"
+            f"mean square is below {' or '.join(f'{1 - m:g}' for m in MARGINS)} x the second's; the samples of a flag on the second filter's normalised "
+            f"magnitude residual left out of both windows: its {MAG_FLAG_SAMPLES}-sample mean beyond {MAG_FLAG_ON_SIGMA:g} of its sigmas starts a flag "
+            f"{MAG_FLAG_SAMPLES} samples back, within {MAG_FLAG_OFF_SIGMA:g} ends it, at most {MAG_FLAG_LONGEST_S:g} s, none before {MAG_FLAG_FROM_S:g} s, "
+            "each left out from the sample it was detected on)"
             f"; and the pair with W = {CHOSEN_WINDOW_S:g} s and a tolerance of {', '.join(f'{t:g}' for t in TOLERANCES_DEG)} deg instead"
         )
     )
@@ -339,14 +430,15 @@ def main() -> None:
     if accuracy_rows:
         lines += [
             "",
-            f"## How often the choice by innovations (W = {CHOSEN_WINDOW_S:g} s) believed the better filter where they disagree",
+            f"## How often the choice by innovations (W = {CHOSEN_WINDOW_S:g} s), and the same with a magnitude flag's samples left out, "
+            "believed the better filter where they disagree",
             "",
             "Where the two estimates are more than the tolerance apart, the share of samples on which the filter the pair believed had the "
             "smaller true attitude error (truth, read here as a metric only), of that many samples; by where the sample lies: in a "
             "magnetometer fault's or a gyro fault's metric window (its start to its end + the scenario's `fault_tail_s`), or in none.",
             "",
-            "| seed set | scenario | " + " | ".join(CHOICE_CLASSES) + " |",
-            "|---|---|" + "---|" * len(CHOICE_CLASSES),
+            "| seed set | scenario | choice | " + " | ".join(CHOICE_CLASSES) + " |",
+            "|---|---|---|" + "---|" * len(CHOICE_CLASSES),
             *accuracy_rows,
         ]
     write_text_atomic(args.out, "\n".join(lines) + "\n")

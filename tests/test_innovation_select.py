@@ -10,7 +10,14 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from benchmarks.innovation_select import choice_accuracy, innovation_choice, pair_records, variant_records  # noqa: E402
+from benchmarks.innovation_select import (  # noqa: E402
+    choice_accuracy,
+    flag_left_out_choice,
+    innovation_choice,
+    magnitude_flags,
+    pair_records,
+    variant_records,
+)
 from raukf_gym.filter import kernel as K  # noqa: E402
 from raukf_gym.sim.faults import FaultConfig  # noqa: E402
 
@@ -104,3 +111,33 @@ def test_a_margin_believes_the_first_only_on_a_clear_lead():
     second[:, K.REC_INNOV] = 1.0
     assert variant_records(first, second, 5, 1, "innovation", False)[:, K.REC_ERR].tolist() == [2.0, 1.0, 1.0, 1.0, 1.0]
     assert variant_records(first, second, 5, 1, "innovation", False, margin=0.1)[:, K.REC_ERR].tolist() == [2.0, 2.0, 2.0, 1.0, 2.0]
+
+
+def test_a_magnitude_flag_starts_a_window_back_and_ends_when_the_mean_is_back():
+    """4-sample means, on at 8 / 2 = 4, off at 4 / 2 = 2. r = 10 on samples 50-59, else 0 (sample
+    70 missing). Means: k=50 2.5, k=51 5 (detected; start 51 - 4 = 47), 10 on 53-59, then 7.5, 5,
+    2.5 (still on) and 0 at k=63 (the end). At most 10 samples: it ends at 57, and a second flag is
+    detected at 58 (mean 10; start 54) and ends at 63. From sample 60 on only: detected at 60
+    (mean 7.5), start 56."""
+    r = np.zeros(100)
+    r[50:60] = 10.0
+    r[70] = np.nan
+    assert magnitude_flags(r, 4, 8.0, 4.0, 0, 1000) == [(47, 51, 63)]
+    assert magnitude_flags(r, 4, 8.0, 4.0, 0, 10) == [(47, 51, 57), (54, 58, 63)]
+    assert magnitude_flags(r, 4, 8.0, 4.0, 60, 1000) == [(56, 60, 63)]
+    assert magnitude_flags(np.zeros(100), 4, 8.0, 4.0, 0, 1000) == []
+
+
+def test_a_flag_is_left_out_of_both_windows_from_its_detection_on():
+    """Window 2. Innovations (first, second): (1, 2) on samples 0-2, (5, 1) on 3-5, (1, 1) after.
+    Plain choice: the first on k=1-3, then the second (k=4: 13 against 2.5). The flag covers
+    samples 3-5 and is detected at 5: k=5 and k=6 have no sample left and take the plain choice;
+    k=7 reads sample 6 alone (1, 1: a tie, the first). Before its detection the flag is not known:
+    k=4 reads samples 2-3 (the second), not sample 2 alone (which would be the first)."""
+    first, second = _pair(8)
+    first[:, K.REC_INNOV] = [1.0, 1.0, 1.0, 5.0, 5.0, 5.0, 1.0, 1.0]
+    second[:, K.REC_INNOV] = [2.0, 2.0, 2.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    plain = innovation_choice(first, second, 8, 2).tolist()
+    assert plain == [False, True, True, True, False, False, False, False]
+    assert flag_left_out_choice(first, second, 8, 2, [(3, 5, 6)]).tolist() == [False, True, True, True, False, False, False, True]
+    assert flag_left_out_choice(first, second, 8, 2, []).tolist() == plain
