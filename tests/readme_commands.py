@@ -62,6 +62,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/learned_select.py": ["--quick"],
         "benchmarks/episode_headroom.py": ["--quick"],
         "benchmarks/episode_choice.py": ["--quick"],
+        "benchmarks/constant_objective.py": ["--quick"],
         "benchmarks/candidates.py": [],
     }
     if cmd in scripts:
