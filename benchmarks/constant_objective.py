@@ -35,30 +35,36 @@ OTHER_BASE_SEED, OTHER_EPISODES = 810_000, 512
 BATCH = 128  # episodes whose truth is held at once
 
 
-def episode_rmse(env_config: str, values: dict[str, float], base_seed: int, n: int) -> np.ndarray:
-    """Per-episode RMSE [deg] of the constant ``values`` on episodes ``base_seed + i`` (i < n)."""
+def episode_rmse(env_config: str, values: dict[str, dict[str, float]], base_seed: int, n: int) -> dict[str, np.ndarray]:
+    """Per-episode RMSE [deg] of each constant of ``values`` (label -> settings) on episodes
+    ``base_seed + i`` (i < n), every constant on the same truth."""
     from agents.tune import EpisodeSet
     from raukf_gym.envs.config import env_config_from
     from raukf_gym.paths import resolve_input
 
     cfg = env_config_from(resolve_input(env_config))
-    return np.concatenate([EpisodeSet(cfg, range(base_seed + i, base_seed + min(i + BATCH, n))).rmse(values) for i in range(0, n, BATCH)])
+    out: dict[str, list[np.ndarray]] = {lab: [] for lab in values}
+    for i in range(0, n, BATCH):
+        episodes = EpisodeSet(cfg, range(base_seed + i, base_seed + min(i + BATCH, n)))
+        for lab, v in values.items():
+            out[lab].append(episodes.rmse(v))
+    return {lab: np.concatenate(r) for lab, r in out.items()}
 
 
 def main() -> None:
     ap, args = parse_dev_args(
-        __doc__.split("\n\n")[0], os.path.join(REPO, "results", "constant_objective.md"), "a smoke run (tests): 4 episodes of each set; not the benchmark"
+        __doc__.split("\n\n")[0], os.path.join(REPO, "results", "constant_objective.md"), "a smoke run (tests): 2 episodes of each set; not the benchmark"
     )
     from raukf_gym.atomic import write_text_atomic
     from raukf_gym.evaluation import paired_test
 
     values = {lab: json.load(open(os.path.join(REPO, path)))["values"] for lab, path in CONSTANTS.items()}
-    sets = [("the searches' episodes", SEARCH_BASE_SEED, 4 if args.quick else SEARCH_EPISODES), ("other episodes", OTHER_BASE_SEED, 4 if args.quick else OTHER_EPISODES)]
+    sets = [("the searches' episodes", SEARCH_BASE_SEED, 2 if args.quick else SEARCH_EPISODES), ("other episodes", OTHER_BASE_SEED, 2 if args.quick else OTHER_EPISODES)]
     t0 = time.perf_counter()
     rows = []
     for filt, env in FILTERS.items():
         for set_label, base, n in sets:
-            rmse = {lab: episode_rmse(env, v, base, n) for lab, v in values.items()}
+            rmse = episode_rmse(env, values, base, n)
             test = paired_test(rmse["re-tuned constant"], rmse["shipped constant"])
             cells = " | ".join(f"{np.mean(r):.6f}" for r in rmse.values())
             seeds = f"{base:,} + i, i < {n}"
