@@ -3,7 +3,7 @@ objective: the shipped constant (``results/tuning/best_constant.json``, searched
 filter) and the one re-tuned in the filter with the flat-line check
 (``results/tuning_flatline/best_constant.json``), each scored in both filters.
 
-    python benchmarks/constant_objective.py    # -> results/constant_objective.md (about 1 minute on 2 cores)
+    python benchmarks/constant_objective.py    # -> results/constant_objective.md (about 2 minutes)
 
 The objective is ``raukf-gym tune``'s (:class:`agents.tune.EpisodeSet`): the mean over episodes
 of the attitude RMSE over [T/4, T) of the training distribution (``configs/scenarios/train.yaml``,
