@@ -2,7 +2,8 @@
 
     raukf-gym evaluate --suite configs/scenarios/test.yaml \\
         --policies paper ukf q_only r_only oracle best_constant model:RUN_DIR \\
-        --seeds 10 --out DIR --workers 2 [--backend ray [--ray-address auto]]
+        --seeds 10 --out DIR --workers 2 [--backend ray [--ray-address auto]] \\
+        [--scenarios NAME ...]
 
 Policies: ``paper``, ``ukf``, ``q_only``, ``r_only``, ``oracle``, ``random``,
 ``constant:gamma=G,chi2_threshold=T``, ``best_constant[:FILE]`` (default
@@ -51,11 +52,13 @@ def evaluate(
     progress: bool = True,
     backend: str = "local",
     ray_address: str | None = None,
+    scenarios: list[str] | None = None,
 ) -> tuple[list[str], dict]:
     from raukf_gym.evaluation import expand_specs, load_suite, policy_from_spec, policy_labels, run_campaign, scenario_env_config, suite_table, write_outputs
     from raukf_gym.validation import ConfigError
 
     suite = load_suite(suite_path)
+    chosen = chosen_scenarios(suite, suite_path, scenarios)
     try:
         policy_labels(policies)
     except ValueError as exc:
@@ -63,21 +66,34 @@ def evaluate(
     # check every policy run before any episode runs (a missing or corrupt model fails here, not mid-run)
     runs = expand_specs(policies)
     for sc in suite.scenarios:
+        if sc.name not in chosen:
+            continue
         env_cfg = scenario_env_config(suite, sc)
         for run in runs:
             policy_from_spec(run.spec, env_cfg)
     t0 = time.time()
     report: dict = {}
-    rows = run_campaign(suite, policies, seeds=seeds, workers=workers, progress=progress, backend=backend, ray_address=ray_address, report=report)
-    paths = write_outputs(rows, suite, out, command, time.time() - t0, campaign=report)
+    rows = run_campaign(suite, policies, seeds=seeds, workers=workers, progress=progress, backend=backend, ray_address=ray_address, report=report, scenarios=chosen)
+    paths = write_outputs(rows, suite, out, command, time.time() - t0, campaign=report, scenarios=chosen)
     if progress and rows:
         print(suite_table(rows))
-    print(f"evaluated {len(policies)} policies x {len(suite.scenarios)} scenarios x {seeds or suite.seeds} seeds in {time.time() - t0:.0f} s -> {out}")
+    print(f"evaluated {len(policies)} policies x {len(chosen)} scenarios x {seeds or suite.seeds} seeds in {time.time() - t0:.0f} s -> {out}")
     print(
         f"campaign: {report['jobs']} jobs on {report['backend']} ({report['workers']} workers): "
         f"{report['completed']} completed, {report['retried']} retried, {len(report['failed'])} failed"
     )
     return paths, report
+
+
+def chosen_scenarios(suite, suite_path: str, names: list[str] | None) -> list[str]:
+    """The suite's scenarios that ``--scenarios`` names, in the suite's order (all where it names none)."""
+    from raukf_gym.validation import ConfigError
+
+    allowed = [s.name for s in suite.scenarios]
+    for n in names or ():
+        if n not in allowed:
+            raise ConfigError(f"--scenarios {n!r} is not a scenario of {suite_path}: allowed {allowed}")
+    return [n for n in allowed if not names or n in names]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -90,6 +106,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "model:RUN_DIR[@best][,fallback_nis=R | ,recover_nis=R | ,recover_latched_nis=R][,nis_jump=J | ,nis_jump_locked=J] "
                    "(a multi-seed training directory: one policy, a run per seed)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=None, help="paired seeds per scenario (default: the suite's)")
+    p.add_argument("--scenarios", nargs="+", default=None, metavar="NAME",
+                   help="run only these scenarios of the suite, each on the seeds it has in the whole suite, so that the rows pair with "
+                   "a whole-suite run's (default: all); the suite mean and the targets are then over these scenarios")  # fmt: skip
     p.add_argument("--out", default=None, metavar="DIR", help="output directory, relative to the working directory (default: a new runs/evaluate__<time>)")
     p.add_argument("--force", action="store_true", help="write into --out even if it is not empty")
     add_backend_arguments(p, 2, "worker processes or Ray CPUs; one (scenario, policy) job each (default: %(default)s)")
@@ -106,7 +125,8 @@ def run(ns: argparse.Namespace, command: str) -> int:
 
     check_backend_arguments(ns)
     out = check_out_dir(ns.out or default_out("evaluate"), force=ns.force)
-    _, report = evaluate(ns.suite, ns.policies, ns.seeds, out, ns.workers, command, progress=not ns.quiet, backend=ns.backend, ray_address=ns.ray_address)
+    _, report = evaluate(ns.suite, ns.policies, ns.seeds, out, ns.workers, command, progress=not ns.quiet, backend=ns.backend, ray_address=ns.ray_address,
+                         scenarios=ns.scenarios)  # fmt: skip
     if report["failed"]:
         print(f"warning: {len(report['failed'])} job(s) failed twice and are missing from the tables: " + ", ".join(f["job"] for f in report["failed"]), file=sys.stderr)
         return 1

@@ -84,6 +84,7 @@ CASES: list[tuple[str, tuple[str, ...]]] = [
     ("evaluate --suite {tmp}/missing.yaml", ("missing.yaml", "not found")),
     ("evaluate --suite {empty_yaml}", ("is empty",)),
     ("evaluate --seeds 0", ("--seeds 0", "1 <= seeds")),
+    ("evaluate --scenarios gyro_bias_step nominal", ("--scenarios 'nominal' is not a scenario of configs/scenarios/test.yaml", "allowed ['paper_nominal'")),
     ("evaluate --policies paper --seeds 1001", ("--seeds 1001", "at most 1000", "scenario_seed_stride")),
     ("evaluate --workers 0", ("--workers 0", "1 <= workers")),
     ("evaluate --out {a_file}", ("--out", "is a file")),

@@ -995,8 +995,9 @@ def expand_specs(specs: Sequence[str]) -> list[PolicyRun]:
     return out
 
 
-def campaign_jobs(suite: SuiteConfig, specs: Sequence[str], seeds: int | None = None) -> list:
-    """Every (scenario, policy run) job of the suite, in table order."""
+def campaign_jobs(suite: SuiteConfig, specs: Sequence[str], seeds: int | None = None, scenarios: Sequence[str] | None = None) -> list:
+    """Every (scenario, policy run) job of the suite, in table order; of the named ``scenarios``
+    only (default: all), each on the seeds it has in the whole suite."""
     from raukf_gym.campaign import Job
 
     n = seeds or suite.seeds
@@ -1008,6 +1009,7 @@ def campaign_jobs(suite: SuiteConfig, specs: Sequence[str], seeds: int | None = 
             {"suite": suite, "scenario": sc.name, "spec": p.spec, "label": p.label, "seeds": suite.scenario_seeds(sc.name, n), "train_seed": p.train_seed},
         )
         for sc in suite.scenarios
+        if scenarios is None or sc.name in scenarios
         for p in runs
     ]
 
@@ -1021,14 +1023,16 @@ def run_campaign(
     backend: str = "local",
     ray_address: str | None = None,
     report: dict | None = None,
+    scenarios: Sequence[str] | None = None,
 ) -> list[dict]:
     """Every (scenario, policy) job on a backend (:mod:`raukf_gym.campaign`); returns the per-run
     rows in job order (the same on either backend). ``report``, if given, receives the
-    campaign's summary (jobs, retried, failed)."""
+    campaign's summary (jobs, retried, failed). ``scenarios``: the named scenarios only (default:
+    all), each on its whole-suite seeds."""
     from raukf_gym.campaign import run_campaign as run_jobs
     from raukf_gym.progress import Progress
 
-    jobs = campaign_jobs(suite, specs, seeds)
+    jobs = campaign_jobs(suite, specs, seeds, scenarios)
     bar = Progress(len(jobs), "evaluate", "job", enabled=progress)
 
     def done(r) -> None:
@@ -1159,8 +1163,14 @@ def _fmt(v: float, d: int = 4) -> str:
     return f"{v:.{d}g}"
 
 
-def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, command: str, elapsed_s: float, target_rows: list[dict], campaign: dict | None = None) -> str:
+def summary_markdown(
+    rows: list[dict], summary: dict, suite: SuiteConfig, command: str, elapsed_s: float, target_rows: list[dict], campaign: dict | None = None,
+    scenarios: Sequence[str] | None = None,
+) -> str:  # fmt: skip
     pols = list(dict.fromkeys(r["policy"] for r in rows))
+    whole = len(suite.scenarios)
+    if scenarios is not None:
+        suite = dataclasses.replace(suite, scenarios=tuple(sc for sc in suite.scenarios if sc.name in scenarios))
     n = max(len({r["seed"] for r in rows if r["scenario"] == sc}) for sc in {r["scenario"] for r in rows})  # per scenario
     lines = [
         "# Evaluation: learned vs paper vs best constant vs UKF",
@@ -1174,6 +1184,12 @@ def summary_markdown(rows: list[dict], summary: dict, suite: SuiteConfig, comman
         f"divergence every sample counts as {LOST_ERROR_DEG:g} deg.",
         "",
     ]
+    if len(suite.scenarios) < whole:
+        lines += [
+            f"Scenarios: {len(suite.scenarios)} of the suite's {whole} (`--scenarios`), each on the seeds it has in the whole suite; "
+            "the suite mean and the targets below are over these only.",
+            "",
+        ]
     lr = env_config_from(resolve_input(suite.env_config)).lost_reset
     if lr.enabled:
         resets = sum(int(r.get("lost_resets", 0) or 0) for r in rows)
@@ -1285,10 +1301,13 @@ def suite_table(rows: list[dict], metric: str = "attitude_rmse_deg") -> str:
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in table)
 
 
-def write_outputs(rows: list[dict], suite: SuiteConfig, out_dir: str, command: str, elapsed_s: float, campaign: dict | None = None) -> list[str]:
+def write_outputs(
+    rows: list[dict], suite: SuiteConfig, out_dir: str, command: str, elapsed_s: float, campaign: dict | None = None, scenarios: Sequence[str] | None = None
+) -> list[str]:
     """``runs.csv`` (one row per scenario, policy run and seed), ``summary.json``, ``summary.md``
     and the figures. A policy trained on several seeds enters the paired tables as its mean over
-    training runs per episode and the across-seeds sections with its runs (:mod:`raukf_gym.across_seeds`)."""
+    training runs per episode and the across-seeds sections with its runs (:mod:`raukf_gym.across_seeds`).
+    ``scenarios``: the suite's scenarios the rows cover, where a campaign ran some of them only."""
     from raukf_gym import across_seeds
     from raukf_gym.plots import scenario_figures
 
@@ -1304,10 +1323,13 @@ def write_outputs(rows: list[dict], suite: SuiteConfig, out_dir: str, command: s
     write_csv_atomic(p, [{k: r.get(k, "") for k in cols} for r in rows], cols)
     paths.append(p)
     p = os.path.join(out_dir, "summary.json")
-    write_json_atomic(p, {"command": command, "elapsed_s": elapsed_s, "campaign": campaign or {}, "targets": target_rows, "across_seeds": acr, "summary": summary})
+    ran = [sc.name for sc in suite.scenarios if scenarios is None or sc.name in scenarios]
+    write_json_atomic(
+        p, {"command": command, "elapsed_s": elapsed_s, "campaign": campaign or {}, "scenarios": ran, "targets": target_rows, "across_seeds": acr, "summary": summary}
+    )
     paths.append(p)
     p = os.path.join(out_dir, "summary.md")
-    text = summary_markdown(flat, summary, suite, command, elapsed_s, target_rows, campaign)
+    text = summary_markdown(flat, summary, suite, command, elapsed_s, target_rows, campaign, scenarios)
     extra = across_seeds.markdown(acr)
     if extra:
         text = text.replace("\n## Over the whole suite", "\n" + extra + "\n## Over the whole suite", 1)

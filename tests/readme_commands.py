@@ -7,8 +7,14 @@ from __future__ import annotations
 
 import os
 import re
+import shlex
+import subprocess
+import sys
 
 from tiny import TINY_BENCHMARK, tiny_suite_file
+
+#: the scenarios of the shipped suites (validation.yaml, test.yaml) a README ``evaluate`` command runs in the tests
+TINY_EVALUATE_SCENARIOS = ("train_like_nominal", "gyro_bias_step")
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README = os.path.join(REPO, "README.md")
@@ -30,7 +36,9 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         return [a for t in tiny for a in ("--set", t)]
     if cmd == "tune":
         return [] if "--resume" in words else ["--set", f"env_config={env_cfg}", "--set", "n_trials=4", "--set", "episodes=2"]
-    if cmd in ("evaluate", "select"):
+    if cmd == "evaluate":  # a nominal scenario (the oracle section) and a fault one of the 11, both 20000 s
+        return ["--seeds", "1", "--scenarios", *TINY_EVALUATE_SCENARIOS]
+    if cmd == "select":
         return ["--seeds", "1"]
     scripts = {
         "benchmarks/perf_filter.py": ["--quick", "--filterpy-steps", "20"],
@@ -108,5 +116,28 @@ COVERED_ELSEWHERE = ("python -m pip install", "python -m pytest")
 
 
 def is_script(cmd: str) -> bool:
-    """A README command that runs one of the benchmark scripts (``test_readme_scripts.py``)."""
+    """A README command that runs one of the benchmark scripts (``test_readme_scripts.py``, the
+    speed benchmarks in ``test_readme_speed_scripts.py``)."""
     return cmd.startswith("python benchmarks/")
+
+
+#: the speed benchmarks among the scripts: their own test file, so that the two README script
+#: files, each on one core, share the scripts' time (about 2 : 3 on a fresh clone)
+SPEED_SCRIPTS = ("benchmarks/perf_filter.py", "benchmarks/perf_env.py", "benchmarks/scaling.py", "benchmarks/simd_prototype.py", "benchmarks/perf_single_axis.py")
+
+
+def script_commands(speed: bool) -> list[str]:
+    """The README's benchmark-script commands: the speed benchmarks, or the others."""
+    return [c for c in readme_commands() if is_script(c) and (shlex.split(c)[1] in SPEED_SCRIPTS) == speed]
+
+
+def run_script(cmd: str, workdir, env_cfg: str) -> None:
+    """Run a README script command on its tiny budget, its output in ``workdir`` (the scripts' own
+    default output is the repository's results/: a test writes elsewhere)."""
+    words = shlex.split(cmd)
+    mode = [w for w in words[2:3] if not w.startswith("-")]  # a script with modes (rollout_veto.py train | dev | suite): one output each
+    out = workdir / ".".join([os.path.basename(words[1]), *mode, "md"])
+    r = subprocess.run([sys.executable, os.path.join(REPO, words[1]), *words[2:], *tiny_args(words[1:], env_cfg), "--out", str(out)],
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert out.exists()

@@ -93,6 +93,34 @@ def test_scenario_seed_stride_gives_each_scenario_its_own_draws():
         dataclasses.replace(test, seeds=1001).check("suite")
     jobs = campaign_jobs(test, ["paper"], 2)
     assert [j.kwargs["seeds"] for j in jobs] == [test.scenario_seeds(n, 2) for n in names]
+    some = campaign_jobs(test, ["paper", "ukf"], 2, scenarios=[names[4], names[1]])  # --scenarios: suite order, whole-suite seeds
+    assert [(j.kwargs["scenario"], j.kwargs["seeds"]) for j in some] == [(n, test.scenario_seeds(n, 2)) for n in (names[1], names[4]) for _ in range(2)]
+    assert some[2].kwargs["seeds"] == [4_004_000, 4_004_001]
+
+
+def test_some_scenarios_of_a_suite_give_the_rows_of_the_whole_suites_run(tmp_path, tiny_env_config):
+    """``evaluate --scenarios``: the named scenarios' rows are those of a run of the whole suite
+    (the same seeds, so the same episodes), and the summary says that it covers them only."""
+    from raukf_gym.cli import main as cli_main
+
+    step = {"kind": "gyro_bias_step", "axis": "x", "t_start_s": 500.0, "duration_s": 400.0, "size": 20.0}
+    suite = {"env_config": tiny_env_config, "seeds": 2, "base_seed": 1500000, "scenario_seed_stride": 10,
+             "scenarios": [{"name": "a", "duration_s": 1000.0, "randomize": {"faults": {"probability": 0.0}}, "nominal": True},
+                           {"name": "b", "duration_s": 1000.0, "randomize": {"faults": {"probability": 0.0}}, "nominal": True},
+                           {"name": "c", "duration_s": 1000.0, "randomize": None, "faults": [step]}]}  # fmt: skip
+    (tmp_path / "suite.yaml").write_text(yaml.safe_dump(suite))
+    base = ["evaluate", "--suite", str(tmp_path / "suite.yaml"), "--policies", "paper", "ukf", "--workers", "1", "--quiet"]
+    assert cli_main([*base, "--out", str(tmp_path / "whole")]) == 0
+    assert cli_main([*base, "--scenarios", "c", "b", "--out", str(tmp_path / "some")]) == 0
+    whole = list(csv.DictReader(open(tmp_path / "whole" / "runs.csv")))
+    some = list(csv.DictReader(open(tmp_path / "some" / "runs.csv")))
+    assert [r["scenario"] for r in some] == ["b"] * 4 + ["c"] * 4
+    assert some == [r for r in whole if r["scenario"] in ("b", "c")]
+    assert {r["seed"] for r in some if r["scenario"] == "c"} == {"1500020", "1500021"}  # scenario 2 of the whole suite: base + 2 x 10 + i
+    text = open(tmp_path / "some" / "summary.md").read()
+    assert "Scenarios: 2 of the suite's 3 (`--scenarios`)" in text and "- `a`:" not in text and "- `c`:" in text
+    assert json.load(open(tmp_path / "some" / "summary.json"))["scenarios"] == ["b", "c"]
+    assert "Scenarios:" not in open(tmp_path / "whole" / "summary.md").read()
 
 
 def _rows(policy, scenario, values, train_seed="", fmax=None):

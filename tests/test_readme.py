@@ -3,7 +3,8 @@ and defaults, on a tiny budget (extra flags appended after the README's: a later
 ``--seeds`` wins; the budgets are in ``readme_commands.py``). Here: the ``raukf-gym`` commands,
 in one working directory holding a copy of ``results/`` and no ``configs/``, in the README's
 order (a ``--resume`` continues the run an earlier command started). The benchmark scripts and
-the snippets are in ``test_readme_scripts.py``. A README command neither file knows fails."""
+the snippets are in ``test_readme_scripts.py`` and ``test_readme_speed_scripts.py``. A README command
+none of them knows fails."""
 
 from __future__ import annotations
 
@@ -11,13 +12,14 @@ import os
 import shlex
 
 import pytest
-from readme_commands import COVERED_ELSEWHERE, is_script, readme_commands, tiny_args
+from readme_commands import COVERED_ELSEWHERE, SPEED_SCRIPTS, is_script, readme_commands, script_commands, tiny_args
 
 
 def test_the_readme_shows_the_commands_this_file_runs():
     cmds = readme_commands()
     assert "raukf-gym benchmark" in cmds, "the main job must be in the README"
     assert any(c.startswith("python -m pytest") for c in cmds)
+    assert {shlex.split(c)[1] for c in script_commands(speed=True)} == set(SPEED_SCRIPTS), "a speed benchmark the README does not show"
 
 
 @pytest.mark.slow
