@@ -19,7 +19,8 @@ twenty-second pass of issue 11 chose W = 1000 s here (results/README.md). The tw
 tolerances (:data:`TOLERANCES_DEG`, W = 1000 s) and under each table the paired test over episodes
 (:func:`benchmarks.flatline.paired_episode_rows`); the twenty-fifth the two margins on the first filter's lead
 (:data:`MARGINS`); the twenty-sixth the samples of a flag on the second filter's magnitude residual left out of
-both windows (:func:`magnitude_flags`, :func:`flag_left_out_choice`), with how often that choice believed the better filter.
+both windows (:func:`magnitude_flags`, :func:`flag_left_out_choice`), with how often that choice believed the better filter;
+the twenty-seventh the same with only the samples that both filters' flags cover (:func:`common_flags`).
 
 ``--first model:RUN_SET[,option=value]`` (a multi-seed training): the pairs' first filter is
 each run of the set instead of the re-tuned constant (the guarded shipped constant still second),
@@ -88,6 +89,10 @@ MAG_FLAG_LABEL = (
     f"({MAG_FLAG_SAMPLES}-sample mean beyond {MAG_FLAG_ON_SIGMA:g} sigma, until within {MAG_FLAG_OFF_SIGMA:g}) left out"
 )
 
+#: the twenty-seventh pass: only the samples that a flag of each filter's own residual covers, so that one filter's
+#: residual, off because that filter is (not the magnetometer), leaves nothing out
+MAG_FLAG_BOTH_LABEL = MAG_FLAG_LABEL.replace("a magnitude-residual flag of the second filter", "magnitude-residual flags of both filters at once")
+
 
 def magnitude_flags(r: np.ndarray, samples: int, on_sigma: float, off_sigma: float, first: int, longest: int) -> list[tuple[int, int, int]]:
     """Flags on a normalised magnitude residual ``r (n,)`` (NaN without a measurement): segments
@@ -119,6 +124,19 @@ def magnitude_flags(r: np.ndarray, samples: int, on_sigma: float, off_sigma: flo
     return out
 
 
+def common_flags(flags_a: list[tuple[int, int, int]], flags_b: list[tuple[int, int, int]]) -> list[tuple[int, int, int]]:
+    """The samples that a flag of each list covers (:func:`magnitude_flags` of the two filters):
+    ``(start, detected, end)`` of each overlap, known once both of its flags were detected (which
+    may be after its end), in order."""
+    out = []
+    for sa, da, ea in flags_a:
+        for sb, db, eb in flags_b:
+            start, end = max(sa, sb), min(ea, eb)
+            if start < end:
+                out.append((start, max(da, db), end))
+    return sorted(out)
+
+
 def flag_left_out_choice(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: int, window: int, flags: list[tuple[int, int, int]]) -> np.ndarray:
     """Per sample, True where the first filter's innovations had the smaller mean square over the
     ``window`` samples before it, the samples of ``flags`` (:func:`magnitude_flags`) left out of
@@ -139,10 +157,10 @@ def flag_left_out_choice(rec_first: np.ndarray, rec_second: np.ndarray, n_sample
     for start, _, end in flags:
         skip[start:end] = True
     out = choice(skip)
-    for start, detected, _ in flags:  # before its detection, a flag's samples so far were not known to be faulty
+    for start, detected, end in flags:  # before its detection, a flag's samples were not known to be faulty
         if detected > start:
             known = skip.copy()
-            known[start:detected] = False
+            known[start:end] = False
             out[start:detected] = choice(known)[start:detected]
     return out
 
@@ -319,15 +337,16 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
             picked = [variant_records(a, b, core.n_samples, window, statistic, held, left_out, magnitude_window, margin) for a, b in zip(firsts[""], second, strict=True)]
             out.append(result(lab, core, picked))
         first_flag, longest = (int(round(s / cfg.scenario.dt_s)) for s in (MAG_FLAG_FROM_S, MAG_FLAG_LONGEST_S))
-        picked, counts = [], []
-        for a, b, scen in zip(firsts[""], second, core.scenarios, strict=True):
-            r_second = nan_padded(b, core.n_samples)[:, K.REC_R]
-            flags = magnitude_flags(r_second, MAG_FLAG_SAMPLES, MAG_FLAG_ON_SIGMA, MAG_FLAG_OFF_SIGMA, first_flag, longest)
-            believe_first = flag_left_out_choice(a, b, core.n_samples, window, flags)
-            picked.append(pair_records(a, b, core.n_samples, believe_first))
-            counts.append(choice_accuracy(a, b, core.n_samples, believe_first, scen.faults, cfg.scenario.dt_s, sc.fault_tail_s))
-        out.append(result(MAG_FLAG_LABEL, core, picked))
-        out[-1]["accuracy"] = {c: np.sum([n[c] for n in counts], axis=0).tolist() for c in CHOICE_CLASSES}
+        for lab in (MAG_FLAG_LABEL, MAG_FLAG_BOTH_LABEL):
+            picked, counts = [], []
+            for a, b, scen in zip(firsts[""], second, core.scenarios, strict=True):
+                residuals = (nan_padded(r, core.n_samples)[:, K.REC_R] for r in (a, b))
+                fa, fb = (magnitude_flags(r, MAG_FLAG_SAMPLES, MAG_FLAG_ON_SIGMA, MAG_FLAG_OFF_SIGMA, first_flag, longest) for r in residuals)
+                believe_first = flag_left_out_choice(a, b, core.n_samples, window, fb if lab == MAG_FLAG_LABEL else common_flags(fa, fb))
+                picked.append(pair_records(a, b, core.n_samples, believe_first))
+                counts.append(choice_accuracy(a, b, core.n_samples, believe_first, scen.faults, cfg.scenario.dt_s, sc.fault_tail_s))
+            out.append(result(lab, core, picked))
+            out[-1]["accuracy"] = {c: np.sum([n[c] for n in counts], axis=0).tolist() for c in CHOICE_CLASSES}
     else:  # the mean over the runs, episode by episode
         for window_s in windows:
             per_run = [r for r in out if r["label"] in {pair_label(window_s, run_label(seed)) for seed in first_runs}]
@@ -362,7 +381,7 @@ def main() -> None:
             fail(f"error: {exc}")
     seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
     if first_runs is None:
-        labels = [*FILTERS, *(pair_label(w) for w in (None, *WINDOWS_S)), *(tolerance_label(t) for t in TOLERANCES_DEG), *VARIANTS, MAG_FLAG_LABEL]
+        labels = [*FILTERS, *(pair_label(w) for w in (None, *WINDOWS_S)), *(tolerance_label(t) for t in TOLERANCES_DEG), *VARIANTS, MAG_FLAG_LABEL, MAG_FLAG_BOTH_LABEL]
     else:
         labels = [*FILTERS, *(pair_label(w, run_label(seed)) for seed in first_runs for w in (None, CHOSEN_WINDOW_S))]
         labels += [pair_label(w, "mean over the runs:") for w in (None, CHOSEN_WINDOW_S)]
@@ -381,11 +400,15 @@ def main() -> None:
                 *paired_episode_rows(res, scenarios, [k for k in labels if k not in ("constant", "re-tuned constant")], 20 if args.quick else N_TEST_DRAWS),
             ]
             by = {(r["label"], r["scenario"]): r for r in res}
-            for lab in [k for k in labels[len(FILTERS) :] if k not in VARIANTS and k != MAG_FLAG_LABEL]:
+            for lab in [k for k in labels[len(FILTERS) :] if k not in VARIANTS and k not in (MAG_FLAG_LABEL, MAG_FLAG_BOTH_LABEL)]:
                 share_rows.append(f"| {name.split(':')[0]} | {lab} | " + " | ".join(f"`{sc}` {by[(lab, sc)]['share']:.3f}" for sc in scenarios) + " |")
             if first_runs is None:
                 for sc in scenarios:
-                    for choice, lab in (("innovations", pair_label(CHOSEN_WINDOW_S)), ("magnitude flag left out", MAG_FLAG_LABEL)):
+                    for choice, lab in (
+                        ("innovations", pair_label(CHOSEN_WINDOW_S)),
+                        ("magnitude flag left out", MAG_FLAG_LABEL),
+                        ("both filters' flags left out", MAG_FLAG_BOTH_LABEL),
+                    ):
                         acc = by[(lab, sc)]["accuracy"]
                         cells = [f"{acc[c][1] / acc[c][0]:.3f} of {acc[c][0]}" if acc[c][0] else "-" for c in CHOICE_CLASSES]
                         accuracy_rows.append(f"| {name.split(':')[0]} | `{sc}` | {choice} | " + " | ".join(cells) + " |")
@@ -395,13 +418,13 @@ def main() -> None:
         ""
         if first_runs is not None
         else (
-            "; also eight choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its measurement-fault "
+            "; also nine choices tried and not shipped (the smaller mean NIS; the choice held while either filter's detector is in its measurement-fault "
             "lockout; the samples in such a lockout, or those where either filter's chi-square test fired, left out of both windows; in such a lockout, "
             f"the smaller mean square of the normalised magnitude residual over {MAGNITUDE_WINDOW_S:g} s; the first filter only where its innovations' "
             f"mean square is below {' or '.join(f'{1 - m:g}' for m in MARGINS)} x the second's; the samples of a flag on the second filter's normalised "
             f"magnitude residual left out of both windows: its {MAG_FLAG_SAMPLES}-sample mean beyond {MAG_FLAG_ON_SIGMA:g} of its sigmas starts a flag "
             f"{MAG_FLAG_SAMPLES} samples back, within {MAG_FLAG_OFF_SIGMA:g} ends it, at most {MAG_FLAG_LONGEST_S:g} s, none before {MAG_FLAG_FROM_S:g} s, "
-            "each left out from the sample it was detected on)"
+            "each left out from the sample it was detected on; and the same with only the samples that both filters' flags cover)"
             f"; and the pair with W = {CHOSEN_WINDOW_S:g} s and a tolerance of {', '.join(f'{t:g}' for t in TOLERANCES_DEG)} deg instead"
         )
     )
@@ -430,7 +453,7 @@ def main() -> None:
     if accuracy_rows:
         lines += [
             "",
-            f"## How often the choice by innovations (W = {CHOSEN_WINDOW_S:g} s), and the same with a magnitude flag's samples left out, "
+            f"## How often the choice by innovations (W = {CHOSEN_WINDOW_S:g} s), and the same with magnitude flags' samples left out, "
             "believed the better filter where they disagree",
             "",
             "Where the two estimates are more than the tolerance apart, the share of samples on which the filter the pair believed had the "

@@ -12,6 +12,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from benchmarks.innovation_select import (  # noqa: E402
     choice_accuracy,
+    common_flags,
     flag_left_out_choice,
     innovation_choice,
     magnitude_flags,
@@ -141,3 +142,23 @@ def test_a_flag_is_left_out_of_both_windows_from_its_detection_on():
     assert plain == [False, True, True, True, False, False, False, False]
     assert flag_left_out_choice(first, second, 8, 2, [(3, 5, 6)]).tolist() == [False, True, True, True, False, False, False, True]
     assert flag_left_out_choice(first, second, 8, 2, []).tolist() == plain
+
+
+def test_both_filters_flags_cover_their_overlaps_known_once_both_were_detected():
+    """(10-29, detected 14) and (5-44, detected 40) overlap on 10-29, known at 40, after its end;
+    (50-59) and (55-57, detected 56) on 55-57; (70-79) and (5-44) not at all."""
+    fa = [(10, 14, 30), (50, 54, 60)]
+    fb = [(5, 40, 45), (55, 56, 58), (70, 74, 80)]
+    assert common_flags(fa, fb) == [(10, 40, 30), (55, 56, 58)]
+    assert common_flags(fa, []) == [] and common_flags(fa, fa) == fa
+
+
+def test_a_flag_known_only_after_its_end_changes_no_choice_before_it():
+    """The records of the test above, a flag on samples 3-4 detected at 7: every choice before 7
+    is the plain one (k=4 would read sample 2 alone, the first, were the flag known then), and k=7
+    reads samples 5-6, which the flag does not cover."""
+    first, second = _pair(8)
+    first[:, K.REC_INNOV] = [1.0, 1.0, 1.0, 5.0, 5.0, 5.0, 1.0, 1.0]
+    second[:, K.REC_INNOV] = [2.0, 2.0, 2.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    plain = innovation_choice(first, second, 8, 2).tolist()
+    assert flag_left_out_choice(first, second, 8, 2, [(3, 7, 5)]).tolist() == plain
