@@ -122,7 +122,8 @@ def is_script(cmd: str) -> bool:
 
 
 #: the speed benchmarks among the scripts: their own test file, so that the two README script
-#: files, each on one core, share the scripts' time (about 2 : 3 on a fresh clone)
+#: files run on both cores (on a fresh clone, 2026-12-25: 123 s for these, 343 s for the others
+#: with the kernel's compile)
 SPEED_SCRIPTS = ("benchmarks/perf_filter.py", "benchmarks/perf_env.py", "benchmarks/scaling.py", "benchmarks/simd_prototype.py", "benchmarks/perf_single_axis.py")
 
 
