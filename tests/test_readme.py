@@ -2,9 +2,9 @@
 and defaults, on a tiny budget (extra flags appended after the README's: a later ``--set`` or
 ``--seeds`` wins; the budgets are in ``readme_commands.py``). Here: the ``raukf-gym`` commands,
 in one working directory holding a copy of ``results/`` and no ``configs/``, in the README's
-order (a ``--resume`` continues the run an earlier command started). The benchmark scripts and
-the snippets are in ``test_readme_scripts.py`` and ``test_readme_speed_scripts.py``. A README command
-none of them knows fails."""
+order (a ``--resume`` continues the run an earlier command started). The benchmark scripts are
+in ``test_readme_scripts.py`` and ``test_readme_speed_scripts.py``, the snippets in the first. A
+README command none of them knows fails."""
 
 from __future__ import annotations
 
