@@ -147,7 +147,7 @@ def flag_left_out_choice(rec_first: np.ndarray, rec_second: np.ndarray, n_sample
 
     a, b = nan_padded(rec_first, n_samples), nan_padded(rec_second, n_samples)
     ea, eb = a[:, K.REC_INNOV : K.REC_INNOV + 3], b[:, K.REC_INNOV : K.REC_INNOV + 3]
-    plain = trailing_mean_square(ea, window) <= trailing_mean_square(eb, window)
+    plain = innovation_choice(a, b, n_samples, window)
 
     def choice(skip: np.ndarray) -> np.ndarray:
         ms_a, ms_b = (trailing_mean_square(np.where(skip[:, None], np.nan, e), window) for e in (ea, eb))
@@ -281,6 +281,11 @@ def choice_accuracy(rec_first: np.ndarray, rec_second: np.ndarray, n_samples: in
     return {c: [int(np.sum(counted & (cls == c))), int(np.sum(counted & (cls == c) & right))] for c in CHOICE_CLASSES}
 
 
+def summed_accuracy(counts: list[dict[str, list[int]]]) -> dict[str, list[int]]:
+    """:func:`choice_accuracy`'s counts of several episodes, summed per class."""
+    return {c: np.sum([n[c] for n in counts], axis=0).tolist() for c in CHOICE_CLASSES}
+
+
 def flatline_env(suite, sc):
     """The env of scenario ``sc`` of ``suite`` (a seed set's) in the filter with the check."""
     from raukf_gym.evaluation import env_config_from, resolve_input, scenario_env_config
@@ -326,7 +331,7 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
                     choice_accuracy(a, b, core.n_samples, innovation_choice(a, b, core.n_samples, window), scen.faults, cfg.scenario.dt_s, sc.fault_tail_s)
                     for a, b, scen in zip(first, second, core.scenarios, strict=True)
                 ]
-                out[-1]["accuracy"] = {c: np.sum([n[c] for n in counts], axis=0).tolist() for c in CHOICE_CLASSES}
+                out[-1]["accuracy"] = summed_accuracy(counts)
     if first_runs is None:
         for tolerance_deg in TOLERANCES_DEG:
             window = int(round(CHOSEN_WINDOW_S / cfg.scenario.dt_s))
@@ -337,16 +342,17 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool, first_run
             picked = [variant_records(a, b, core.n_samples, window, statistic, held, left_out, magnitude_window, margin) for a, b in zip(firsts[""], second, strict=True)]
             out.append(result(lab, core, picked))
         first_flag, longest = (int(round(s / cfg.scenario.dt_s)) for s in (MAG_FLAG_FROM_S, MAG_FLAG_LONGEST_S))
-        for lab in (MAG_FLAG_LABEL, MAG_FLAG_BOTH_LABEL):
-            picked, counts = [], []
-            for a, b, scen in zip(firsts[""], second, core.scenarios, strict=True):
-                residuals = (nan_padded(r, core.n_samples)[:, K.REC_R] for r in (a, b))
-                fa, fb = (magnitude_flags(r, MAG_FLAG_SAMPLES, MAG_FLAG_ON_SIGMA, MAG_FLAG_OFF_SIGMA, first_flag, longest) for r in residuals)
-                believe_first = flag_left_out_choice(a, b, core.n_samples, window, fb if lab == MAG_FLAG_LABEL else common_flags(fa, fb))
-                picked.append(pair_records(a, b, core.n_samples, believe_first))
-                counts.append(choice_accuracy(a, b, core.n_samples, believe_first, scen.faults, cfg.scenario.dt_s, sc.fault_tail_s))
+        flagged = {MAG_FLAG_LABEL: ([], []), MAG_FLAG_BOTH_LABEL: ([], [])}  # label -> (records, accuracy counts) per episode
+        for a, b, scen in zip(firsts[""], second, core.scenarios, strict=True):
+            residuals = (nan_padded(r, core.n_samples)[:, K.REC_R] for r in (a, b))
+            fa, fb = (magnitude_flags(r, MAG_FLAG_SAMPLES, MAG_FLAG_ON_SIGMA, MAG_FLAG_OFF_SIGMA, first_flag, longest) for r in residuals)
+            for lab, flags in ((MAG_FLAG_LABEL, fb), (MAG_FLAG_BOTH_LABEL, common_flags(fa, fb))):
+                believe_first = flag_left_out_choice(a, b, core.n_samples, window, flags)
+                flagged[lab][0].append(pair_records(a, b, core.n_samples, believe_first))
+                flagged[lab][1].append(choice_accuracy(a, b, core.n_samples, believe_first, scen.faults, cfg.scenario.dt_s, sc.fault_tail_s))
+        for lab, (picked, counts) in flagged.items():
             out.append(result(lab, core, picked))
-            out[-1]["accuracy"] = {c: np.sum([n[c] for n in counts], axis=0).tolist() for c in CHOICE_CLASSES}
+            out[-1]["accuracy"] = summed_accuracy(counts)
     else:  # the mean over the runs, episode by episode
         for window_s in windows:
             per_run = [r for r in out if r["label"] in {pair_label(window_s, run_label(seed)) for seed in first_runs}]
