@@ -67,6 +67,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/perf_single_axis.py": ["--quick"],
         "benchmarks/flatline.py": ["--quick"],
         "benchmarks/innovation_select.py": ["--quick"],
+        "benchmarks/referee_select.py": ["--quick"],
         "benchmarks/learned_select.py": ["--quick"],
         "benchmarks/episode_headroom.py": ["--quick"],
         "benchmarks/episode_choice.py": ["--quick"],
