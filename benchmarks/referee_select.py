@@ -63,12 +63,12 @@ def referee_label(referee: str, smooth_s: float | None) -> str:
 
 def referee_choice(rec_first: np.ndarray, rec_second: np.ndarray, q_referee: np.ndarray, n_samples: int, window: int, smooth: int | None) -> np.ndarray:
     """Per sample, True where the first filter's estimate is no farther from the referee's
-    (``q_referee (m, 4)``, NaN-padded to ``n_samples``) than the
-    second's (``smooth`` None), or where the mean of that distance difference over samples ``k -
-    smooth + 1 .. k`` that have one is <= 0 (each estimate is known at its own sample, so the
-    window ends there). A sample has one where the referee has an estimate no farther from the
-    nearer of the two than they are apart; where none in that span has, the choice by innovations
-    over ``window`` samples (:func:`innovation_choice`)."""
+    (``q_referee (m, 4)``, NaN-padded to ``n_samples``) than the second's is (``smooth`` None),
+    or where the mean of that distance difference over the samples ``k - smooth + 1 .. k`` that
+    have one is <= 0 (each estimate is known at its own sample, so the window ends there). A
+    sample has one where the referee has an estimate no farther from the nearer of the two than
+    they are apart; where none in that span has, the choice by innovations over ``window``
+    samples (:func:`innovation_choice`)."""
     from raukf_gym.evaluation import attitude_difference_deg, nan_padded
     from raukf_gym.filter import kernel as K
 
@@ -108,6 +108,7 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool) -> list[d
     # scored as each run ends; the pair's two filters keep their records, a referee its attitude estimates only
     # (7 filters' whole records of the 80,000-s scenario do not fit two workers' memory), one core (the truth) for all
     core, out, records, q_hat = None, [], {}, {}
+    referee_of = {spec: lab for lab, spec in REFEREES.items()}
     for lab, spec in specs.items():
         run_core, recs = run_episodes(cfg, policy_from_spec(spec, cfg), seeds, scenario_draw(cfg, sc.faults))
         core = run_core if core is None else core
@@ -115,8 +116,8 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool) -> list[d
         out.append(result(lab, recs))
         if lab in ("re-tuned constant", "guarded constant"):
             records[lab] = recs
-        if lab in REFEREES or REFEREES.get("shipped constant") == spec:
-            q_hat["shipped constant" if lab == "constant" else lab] = [nan_padded(r, core.n_samples)[:, K.REC_Q_HAT : K.REC_Q_HAT + 4].copy() for r in recs]
+        if spec in referee_of:
+            q_hat[referee_of[spec]] = [nan_padded(r, core.n_samples)[:, K.REC_Q_HAT : K.REC_Q_HAT + 4].copy() for r in recs]
         del recs
     first, second = records["re-tuned constant"], records["guarded constant"]
 
