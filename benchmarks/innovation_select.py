@@ -286,6 +286,31 @@ def summed_accuracy(counts: list[dict[str, list[int]]]) -> dict[str, list[int]]:
     return {c: np.sum([n[c] for n in counts], axis=0).tolist() for c in CHOICE_CLASSES}
 
 
+def accuracy_cells(acc: dict[str, list[int]]) -> str:
+    """:func:`choice_accuracy`'s counts as table cells, one per class: the share right, of that many samples."""
+    return " | ".join(f"{acc[c][1] / acc[c][0]:.3f} of {acc[c][0]}" if acc[c][0] else "-" for c in CHOICE_CLASSES)
+
+
+#: what the accuracy tables of this script and of ``referee_select.py`` show
+ACCURACY_TEXT = (
+    "Where the two estimates are more than the tolerance apart, the share of samples on which the filter the pair believed had the "
+    "smaller true attitude error (truth, read here as a metric only), of that many samples; by where the sample lies: in a "
+    "magnetometer fault's or a gyro fault's metric window (its start to its end + the scenario's `fault_tail_s`), or in none."
+)
+
+
+def accuracy_table(title: str, rows: list[str]) -> list[str]:
+    """The lines of an accuracy table headed ``title`` over ``rows`` (seed set, scenario, choice, :func:`accuracy_cells`)."""
+    head = ["| seed set | scenario | choice | " + " | ".join(CHOICE_CLASSES) + " |", "|---|---|---|" + "---|" * len(CHOICE_CLASSES)]
+    return ["", title, "", ACCURACY_TEXT, "", *head, *rows]
+
+
+def seed_set_section(name: str, n: int, res: list[dict], scenarios: list[str], labels: list[str], n_draws: int) -> list[str]:
+    """One seed set's section of a development script: the table against both constants, then the paired test under it."""
+    paired = [k for k in labels if k not in ("constant", "re-tuned constant")]
+    return ["", f"## Seed set {name}, {n} seeds per scenario", "", *two_constants_rows(res, scenarios, labels), "", *paired_episode_rows(res, scenarios, paired, n_draws)]
+
+
 def flatline_env(suite, sc):
     """The env of scenario ``sc`` of ``suite`` (a seed set's) in the filter with the check."""
     from raukf_gym.evaluation import env_config_from, resolve_input, scenario_env_config
@@ -397,14 +422,7 @@ def main() -> None:
         for name, n, base, extra in seed_sets:
             scenarios = ["unseen_dropout_and_zero"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
             res = [r for f in [pool.submit(run_cell, sc, n, base, extra, first_runs) for sc in scenarios] for r in f.result()]
-            sections += [
-                "",
-                f"## Seed set {name}, {n} seeds per scenario",
-                "",
-                *two_constants_rows(res, scenarios, labels),
-                "",
-                *paired_episode_rows(res, scenarios, [k for k in labels if k not in ("constant", "re-tuned constant")], 20 if args.quick else N_TEST_DRAWS),
-            ]
+            sections += seed_set_section(name, n, res, scenarios, labels, 20 if args.quick else N_TEST_DRAWS)
             by = {(r["label"], r["scenario"]): r for r in res}
             for lab in [k for k in labels[len(FILTERS) :] if k not in VARIANTS and k not in (MAG_FLAG_LABEL, MAG_FLAG_BOTH_LABEL)]:
                 share_rows.append(f"| {name.split(':')[0]} | {lab} | " + " | ".join(f"`{sc}` {by[(lab, sc)]['share']:.3f}" for sc in scenarios) + " |")
@@ -415,9 +433,7 @@ def main() -> None:
                         ("magnitude flag left out", MAG_FLAG_LABEL),
                         ("both filters' flags left out", MAG_FLAG_BOTH_LABEL),
                     ):
-                        acc = by[(lab, sc)]["accuracy"]
-                        cells = [f"{acc[c][1] / acc[c][0]:.3f} of {acc[c][0]}" if acc[c][0] else "-" for c in CHOICE_CLASSES]
-                        accuracy_rows.append(f"| {name.split(':')[0]} | `{sc}` | {choice} | " + " | ".join(cells) + " |")
+                        accuracy_rows.append(f"| {name.split(':')[0]} | `{sc}` | {choice} | {accuracy_cells(by[(lab, sc)]['accuracy'])} |")
     el = time.perf_counter() - t0
     cmd = dev_command(ap, args, "innovation_select.py", f" --first {args.first}" if args.first else "")
     tried = (
@@ -457,19 +473,11 @@ def main() -> None:
         *share_rows,
     ]
     if accuracy_rows:
-        lines += [
-            "",
+        title = (
             f"## How often the choice by innovations (W = {CHOSEN_WINDOW_S:g} s), and the same with magnitude flags' samples left out, "
-            "believed the better filter where they disagree",
-            "",
-            "Where the two estimates are more than the tolerance apart, the share of samples on which the filter the pair believed had the "
-            "smaller true attitude error (truth, read here as a metric only), of that many samples; by where the sample lies: in a "
-            "magnetometer fault's or a gyro fault's metric window (its start to its end + the scenario's `fault_tail_s`), or in none.",
-            "",
-            "| seed set | scenario | choice | " + " | ".join(CHOICE_CLASSES) + " |",
-            "|---|---|---|" + "---|" * len(CHOICE_CLASSES),
-            *accuracy_rows,
-        ]
+            "believed the better filter where they disagree"
+        )
+        lines += accuracy_table(title, accuracy_rows)
     write_text_atomic(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out} ({el:.0f} s)")
 

@@ -40,8 +40,19 @@ sys.path.insert(0, REPO)
 import numpy as np  # noqa: E402
 
 from benchmarks.campaign_args import dev_command, parse_dev_args  # noqa: E402
-from benchmarks.flatline import N_TEST_DRAWS, paired_episode_rows, paired_episode_text, two_constants_rows  # noqa: E402
-from benchmarks.innovation_select import CHOICE_CLASSES, CHOSEN_WINDOW_S, FILTERS, choice_accuracy, disagreement, flatline_env, innovation_choice, pair_records  # noqa: E402
+from benchmarks.flatline import N_TEST_DRAWS, paired_episode_text  # noqa: E402
+from benchmarks.innovation_select import (  # noqa: E402
+    CHOICE_CLASSES,
+    CHOSEN_WINDOW_S,
+    FILTERS,
+    accuracy_cells,
+    choice_accuracy,
+    disagreement,
+    flatline_env,
+    innovation_choice,
+    pair_records,
+    seed_set_section,
+)
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
 
 TRAIN_ENV = os.path.join(REPO, "configs", "scenarios", "train_flatline.yaml")
@@ -222,20 +233,11 @@ def main() -> None:
         for name, n, base, extra in seed_sets:
             scenarios = ["unseen_dropout_and_zero"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
             res = [r for f in [pool.submit(dev_cell, sc, n, base, extra, selector.to_json()) for sc in scenarios] for r in f.result()]
-            sections += [
-                "",
-                f"## Seed set {name}, {n} seeds per scenario",
-                "",
-                *two_constants_rows(res, scenarios, labels),
-                "",
-                *paired_episode_rows(res, scenarios, [k for k in labels if k not in ("constant", "re-tuned constant")], 20 if args.quick else N_TEST_DRAWS),
-            ]
+            sections += seed_set_section(name, n, res, scenarios, labels, 20 if args.quick else N_TEST_DRAWS)
             by = {(r["label"], r["scenario"]): r for r in res}
             for lab in (INNOVATIONS, LEARNED, GATED):
                 for sc in scenarios:
-                    acc = by[(lab, sc)]["accuracy"]
-                    cells = [f"{acc[c][1] / acc[c][0]:.3f} of {acc[c][0]}" if acc[c][0] else "-" for c in CHOICE_CLASSES]
-                    accuracy_rows.append(f"| {name.split(':')[0]} | {lab.partition(', ')[2]} | `{sc}` | " + " | ".join(cells) + " |")
+                    accuracy_rows.append(f"| {name.split(':')[0]} | {lab.partition(', ')[2]} | `{sc}` | {accuracy_cells(by[(lab, sc)]['accuracy'])} |")
     el = time.perf_counter() - t0
     options = (f" --train-env {args.train_env}" if args.train_env != ap.get_default("train_env") else "") + (" --unweighted" if args.unweighted else "")
     cmd = dev_command(ap, args, "learned_select.py", options)

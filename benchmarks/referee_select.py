@@ -36,16 +36,18 @@ sys.path.insert(0, REPO)
 import numpy as np  # noqa: E402
 
 from benchmarks.campaign_args import dev_command, parse_dev_args  # noqa: E402
-from benchmarks.flatline import N_TEST_DRAWS, PAIR_TOLERANCE_DEG, paired_episode_rows, paired_episode_text, two_constants_rows  # noqa: E402
+from benchmarks.flatline import N_TEST_DRAWS, PAIR_TOLERANCE_DEG, paired_episode_text  # noqa: E402
 from benchmarks.innovation_select import (  # noqa: E402
-    CHOICE_CLASSES,
     CHOSEN_WINDOW_S,
     FILTERS,
+    accuracy_cells,
+    accuracy_table,
     choice_accuracy,
     flatline_env,
     innovation_choice,
     pair_label,
     pair_records,
+    seed_set_section,
     summed_accuracy,
 )
 from benchmarks.jump_guard import SEED_SETS, suite_for  # noqa: E402
@@ -152,20 +154,11 @@ def main() -> None:
         for name, n, base, extra in seed_sets:
             scenarios = ["unseen_dropout_and_zero"] if args.quick else [s.name for s in suite_for(base, extra).scenarios]
             res = [r for f in [pool.submit(run_cell, sc, n, base, extra) for sc in scenarios] for r in f.result()]
-            sections += [
-                "",
-                f"## Seed set {name}, {n} seeds per scenario",
-                "",
-                *two_constants_rows(res, scenarios, labels),
-                "",
-                *paired_episode_rows(res, scenarios, [k for k in labels if k not in ("constant", "re-tuned constant")], n_draws),
-            ]
+            sections += seed_set_section(name, n, res, scenarios, labels, n_draws)
             by = {(r["label"], r["scenario"]): r for r in res}
             for sc in scenarios:
                 for lab in choices:
-                    acc = by[(lab, sc)]["accuracy"]
-                    cells = [f"{acc[c][1] / acc[c][0]:.3f} of {acc[c][0]}" if acc[c][0] else "-" for c in CHOICE_CLASSES]
-                    accuracy_rows.append(f"| {name.split(':')[0]} | `{sc}` | {lab.removeprefix('pair, ')} | " + " | ".join(cells) + " |")
+                    accuracy_rows.append(f"| {name.split(':')[0]} | `{sc}` | {lab.removeprefix('pair, ')} | {accuracy_cells(by[(lab, sc)]['accuracy'])} |")
     el = time.perf_counter() - t0
     lines = [
         "# Which filter of a cross-checked pair to believe where they disagree, by a referee filter (development seeds)",
@@ -181,16 +174,7 @@ def main() -> None:
         "shipped constant, then against the re-tuned one. " + paired_episode_text(n_draws) + " Development seeds only, in no suite (the seed sets of "
         "`results/jump_guard.md`).",
         *sections,
-        "",
-        "## How often each choice believed the better filter where they disagree",
-        "",
-        "Where the two estimates are more than the tolerance apart, the share of samples on which the filter the pair believed had the smaller true "
-        "attitude error (truth, read here as a metric only), of that many samples; by where the sample lies: in a magnetometer fault's or a gyro "
-        "fault's metric window (its start to its end + the scenario's `fault_tail_s`), or in none.",
-        "",
-        "| seed set | scenario | choice | " + " | ".join(CHOICE_CLASSES) + " |",
-        "|---|---|---|" + "---|" * len(CHOICE_CLASSES),
-        *accuracy_rows,
+        *accuracy_table("## How often each choice believed the better filter where they disagree", accuracy_rows),
     ]
     write_text_atomic(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out} ({el:.0f} s)")
