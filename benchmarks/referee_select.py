@@ -63,14 +63,14 @@ def referee_label(referee: str, smooth_s: float | None) -> str:
     return f"pair, the one nearer the {referee} filter ({how}) where they disagree"
 
 
-def referee_choice(rec_first: np.ndarray, rec_second: np.ndarray, q_referee: np.ndarray, n_samples: int, window: int, smooth: int | None) -> np.ndarray:
+def referee_choice(rec_first: np.ndarray, rec_second: np.ndarray, q_referee: np.ndarray, n_samples: int, fallback: np.ndarray, smooth: int | None) -> np.ndarray:
     """Per sample, True where the first filter's estimate is no farther from the referee's
     (``q_referee (m, 4)``, NaN-padded to ``n_samples``) than the second's is (``smooth`` None),
     or where the mean of that distance difference over the samples ``k - smooth + 1 .. k`` that
     have one is <= 0 (each estimate is known at its own sample, so the window ends there). A
     sample has one where the referee has an estimate no farther from the nearer of the two than
-    they are apart; where none in that span has, the choice by innovations over ``window``
-    samples (:func:`innovation_choice`)."""
+    they are apart; where none in that span has, ``fallback (n_samples,)`` (the pair's choice by
+    innovations, :func:`innovation_choice`, computed once per episode for every referee)."""
     from raukf_gym.evaluation import attitude_difference_deg, nan_padded
     from raukf_gym.filter import kernel as K
 
@@ -86,12 +86,12 @@ def referee_choice(rec_first: np.ndarray, rec_second: np.ndarray, q_referee: np.
         lo = np.maximum(k + 1 - int(smooth), 0)
         m = count[k + 1] - count[lo]
         diff, ok = np.where(m > 0, (total[k + 1] - total[lo]) / np.maximum(m, 1), np.nan), m > 0
-    return np.where(ok, diff <= 0.0, innovation_choice(rec_first, rec_second, n_samples, window))
+    return np.where(ok, diff <= 0.0, fallback)
 
 
 def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool) -> list[dict]:
     """:data:`FILTERS`, the referees and the pairs on one scenario's first ``n_seeds`` seeds, in the filter with the check."""
-    from raukf_gym.evaluation import nan_padded, policy_from_spec, run_episodes, run_metrics, scenario_draw
+    from raukf_gym.evaluation import policy_from_spec, run_episodes, run_metrics, scenario_draw
     from raukf_gym.filter import kernel as K
 
     suite = suite_for(base_seed, extra)
@@ -119,7 +119,7 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool) -> list[d
         if lab in ("re-tuned constant", "guarded constant"):
             records[lab] = recs
         if spec in referee_of:
-            q_hat[referee_of[spec]] = [nan_padded(r, core.n_samples)[:, K.REC_Q_HAT : K.REC_Q_HAT + 4].copy() for r in recs]
+            q_hat[referee_of[spec]] = [r[:, K.REC_Q_HAT : K.REC_Q_HAT + 4].copy() for r in recs]  # referee_choice pads a run that stopped early
         del recs
     first, second = records["re-tuned constant"], records["guarded constant"]
 
@@ -128,10 +128,11 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool) -> list[d
         counts = [choice_accuracy(a, b, core.n_samples, c, s.faults, dt_s, sc.fault_tail_s) for a, b, c, s in zip(first, second, believe, core.scenarios, strict=True)]
         out.append(result(lab, [pair_records(a, b, core.n_samples, c) for a, b, c in zip(first, second, believe, strict=True)], counts))
 
-    pair(INNOVATIONS_LABEL, lambda i: innovation_choice(first[i], second[i], core.n_samples, window))
+    by_innovations = [innovation_choice(a, b, core.n_samples, window) for a, b in zip(first, second, strict=True)]
+    pair(INNOVATIONS_LABEL, lambda i: by_innovations[i])
     for referee in REFEREES:
         for smooth_s, sm in ((None, None), (SMOOTH_S, smooth)):
-            pair(referee_label(referee, smooth_s), lambda i, rf=referee, sm=sm: referee_choice(first[i], second[i], q_hat[rf][i], core.n_samples, window, sm))
+            pair(referee_label(referee, smooth_s), lambda i, rf=referee, sm=sm: referee_choice(first[i], second[i], q_hat[rf][i], core.n_samples, by_innovations[i], sm))
     return out
 
 
