@@ -134,6 +134,25 @@ class ProcessFaultConfig:
         -1e9, lo=-1e9, hi=1e9, doc="a GLR detection needs zg - zm above this, zm the same onset's statistic for a magnetometer-bias step (-1e9: no such test)"
     )
 
+    magnitude_gate_sigma: float = param(
+        0.0,
+        lo=0.0,
+        hi=1e3,
+        doc="beyond the paper: drop a magnetometer sample from the update (as a NaN one: no update, and the detector locks out as for a dropped sample) where the normalised field-magnitude "
+        "residual, or its window over magnitude_gate_horizon_s, is beyond this many sigmas: a measurement fault no attitude explains (0: no gate)",
+    )
+    magnitude_gate_horizon_s: float = param(10.0, lo=1.0, hi=1e5, doc="[s] the magnitude gate's exponential window")
+    magnitude_gate_longest_s: float = param(
+        600.0, lo=1.0, hi=1e7, doc="[s] the most samples gated between clean stretches of this length (the longest magnetometer fault the gate answers)"
+    )
+    magnitude_gate_nis_level: float = param(
+        6.0,
+        lo=0.0,
+        hi=1e9,
+        doc="a gated run opens only where the slow mean NIS, over the noise-scale estimate s2, is under this (a lost filter needs the samples; 0: always)",
+    )
+    magnitude_gate_nis_horizon_s: float = param(300.0, lo=1.0, hi=1e7, doc="[s] time constant of that slow mean")
+
     def constants(self, dt_s: float) -> np.ndarray:
         """The kernel's ``pf_const`` array for sample time ``dt_s``."""
         from raukf_gym.filter import process_fault as pf
@@ -163,6 +182,11 @@ class ProcessFaultConfig:
         c[pf.PC_GLR_THRESHOLD] = self.glr_threshold
         c[pf.PC_GLR_MARGIN] = self.glr_margin
         c[pf.PC_SA_LEVEL] = self.single_axis_level
+        c[pf.PC_GATE_SIGMA] = self.magnitude_gate_sigma
+        c[pf.PC_GATE_LAMBDA] = 1.0 - min(dt_s / self.magnitude_gate_horizon_s, 1.0)
+        c[pf.PC_GATE_LONGEST] = max(round(self.magnitude_gate_longest_s / dt_s), 1)
+        c[pf.PC_GATE_NIS_LEVEL] = self.magnitude_gate_nis_level
+        c[pf.PC_GATE_NIS_RATE] = min(dt_s / self.magnitude_gate_nis_horizon_s, 1.0)
         return c
 
 

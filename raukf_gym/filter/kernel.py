@@ -24,13 +24,16 @@ the magnetometer reading at t_k+1:
    statistics, the process-fault detector and, for filters with the response on, the bump of
    the gyro-bias block of P. Filters with the response off are not changed by it.
 
-A dropped magnetometer sample (any NaN) skips 6-7: the state is the prediction.
+A dropped magnetometer sample (any NaN) skips 6-7: the state is the prediction. So does a sample
+that the flat-line check (``flatline_samples``) or the magnitude gate
+(``process_fault.magnitude_gate_sigma``, :func:`~raukf_gym.filter.process_fault.pf_magnitude_gate`,
+after 6 and 8a's magnitude residual) drops; both are off by default.
 
 Layout: :func:`run_batch` takes four named bundles (:data:`FilterState`, :data:`FilterSettings`,
 :data:`FilterConstants`, :data:`Trajectories`) and runs :func:`_run_filter` per filter, whose step
 calls one named stage per line of the list above (``_sigma_spread``, ``_sigma_biases``,
 ``_sigma_attitudes``, ``_propagate_attitudes``, ``_point_errors``, ``_predicted_state``,
-``_predicted_measurement``, ``_fault_test``, ``_isolation_terms``, ``_r_scale_factors``,
+``_predicted_measurement``, ``_fault_test``, ``_isolation_terms``, ``_magnitude_gated``, ``_r_scale_factors``,
 ``_scaled_innovation_cov``, ``_update``, ``_reset_attitude``/``_commit``, ``_adapt_q``,
 ``pf_step``, then the statistics and records). The stages are inlined; ``_run_filter`` is
 compiled without reference counting (``_nrt=False``: its working arrays come from
@@ -56,6 +59,7 @@ from raukf_gym.filter.process_fault import (
     CNT_PF_LOCKED,
     N_PF_OUT,
     N_TERMS,
+    PC_GATE_SIGMA,
     PC_GLR_ON,
     PO_BUMP,
     PO_FIRED,
@@ -65,6 +69,7 @@ from raukf_gym.filter.process_fault import (
     PO_Z,
     PO_ZP_MAX,
     pf_glr_inputs,
+    pf_magnitude_gate,
     pf_measurement_terms,
     pf_step,
 )
@@ -92,7 +97,8 @@ CNT_R_SCALED = 7  # steps with R scaled (R-adaptation active and fault detected)
 # CNT_PF_FIRED = 8, CNT_PF_BUMPS = 9, CNT_PF_LOCKED = 10: process_fault's counters
 CNT_Q_CEILING = 11  # diagonal entries of Q held at their ceiling q_max_ratio x Q0 (entries, not steps)
 CNT_FLATLINE = 12  # samples dropped by the flat-line check (an axis repeating its value exactly; also counted as skipped)
-N_COUNTERS = 13
+CNT_GATED = 13  # samples dropped by the magnitude gate (process_fault.pf_magnitude_gate; also counted as skipped)
+N_COUNTERS = 14
 assert (CNT_PF_FIRED, CNT_PF_BUMPS, CNT_PF_LOCKED) == (8, 9, 10)
 
 # stats[b, :] (per call; what the environment observes and rewards)
@@ -500,6 +506,18 @@ def _isolation_terms(y, ym, bm_b, bref, e, S, Ls, SinvN, terms):
 
 
 @njit(cache=True, inline="always")
+def _magnitude_gated(ps, pc, k1, r_mag, nis, e, counters, b):
+    """Step 8b: whether the magnitude gate (off where ``PC_GATE_SIGMA`` is 0) drops this sample; a
+    dropped one is counted and its innovation ``e`` set to NaN (the caller drops the rest)."""
+    if pc[PC_GATE_SIGMA] <= 0.0 or not pf_magnitude_gate(ps, pc, k1, r_mag, nis):
+        return False
+    counters[b, CNT_GATED] += 1
+    for i in range(3):
+        e[i] = np.nan
+    return True
+
+
+@njit(cache=True, inline="always")
 def _push_innovation(innov_buf_b, innov_count, b, e):
     """Append ``e`` to filter b's ring buffer of innovations (the R-scaling window)."""
     slot = innov_count[b] % innov_buf_b.shape[0]
@@ -812,15 +830,18 @@ def _run_filter(b, st, se, cn, tr, n_steps, stats_b, rec_b, scr):
             fault = nis > se.chi2_threshold[b]
             if ok:
                 r_mag = _isolation_terms(y, ym, bm_b, bref, e, S, Ls, SinvN, terms)
-                _push_innovation(innov_buf_b, innov_count, b, e)
-            if ok and se.r_adapt[b] and fault:
+                if _magnitude_gated(pf_state_b, cn.pf_const, k1, r_mag, nis, e, counters, b):
+                    have_meas, nis, fault = False, np.nan, False  # no attitude explains it: dropped, as a NaN sample
+                else:
+                    _push_innovation(innov_buf_b, innov_count, b, e)
+            if ok and have_meas and se.r_adapt[b] and fault:
                 ok = _r_scale_factors(innov_buf_b, innov_count[b], mu_b, Pyy, R_b, r_scale, w3, w33)
                 ok = ok and _scaled_innovation_cov(Pyy, R_b, r_scale, Reff, S, Ls, counters, b)
-            if ok:
+            if ok and have_meas:
                 _update(Ls, Pxy, e, Sinv, gain, dx, xm, Pm, Pp)
                 if cn.pf_const[PC_GLR_ON] > 0.5:
                     pf_glr_inputs(terms, gain, gyro_t[k], beta_b)
-        elif ok:
+        if ok and not have_meas:  # a dropped or gated sample keeps the prediction
             _keep_prediction(Pm, dx, Pp)
         if not (ok and _commit(xm, Pp, qnew, _reset_attitude(xm, q0p, dp, dq, qnew), qh, q_hat_b, beta_b, bm_b, P_b)):
             st.diverged[b] = True  # the last good state stays

@@ -129,7 +129,14 @@ PS_SA = PS_GLR + N_GLR_SLOTS * N_GL  # single-axis isolation (PC_SA_LEVEL > 0), 
 PS_SA_G = PS_SA  # (3 horizons, 3 magnetometer axes, 3) what axis a's innovation adds to the score sums g
 PS_SA_M = PS_SA + 27  # (3 horizons, 3 axes, 6) what it adds to the information sums M
 PS_SA_WORK = PS_SA + 81  # (9,) scratch: M (6) and g (3) of one window without one axis
-N_PF_STATE = PS_SA + 90
+PS_GATE = PS_SA + 90  # the magnitude gate (PC_GATE_SIGMA > 0), after the single-axis sums:
+PS_GATE_G = PS_GATE  # its residual sum  sum_k lam^(t-k) r_k / sig
+PS_GATE_M = PS_GATE + 1  # its weight sum  sum_k lam^2(t-k)
+PS_GATE_RUN = PS_GATE + 2  # samples gated since the last PC_GATE_LONGEST clean ones in a row
+PS_GATE_CLEAN = PS_GATE + 3  # clean (not off) samples in a row
+PS_GATE_OPEN = PS_GATE + 4  # 1 when the last sample was gated
+PS_GATE_NIS = PS_GATE + 5  # slow mean of NIS / sig^2 over the ungated samples (3 when fresh)
+N_PF_STATE = PS_GATE + 6
 
 # counters[b, :] columns the detector counts in (raukf_gym.filter.kernel tables the others)
 CNT_PF_FIRED = 8  # process-fault detections
@@ -167,12 +174,17 @@ PC_GLR_MIN_AGE = 21  # [samples] a hypothesis younger than this does not declare
 PC_GLR_THRESHOLD = 22  # detection threshold on the GLR statistic (chi-square, 3 dof, per hypothesis)
 PC_GLR_MARGIN = 23  # a GLR detection needs zg - zm above this (zm: the same onset's magnetometer-bias-step statistic)
 PC_SA_LEVEL = 24  # a detection needs z without each magnetometer axis above this x the threshold (0: the rule is off)
-N_PF_CONST = 25
+PC_GATE_SIGMA = 25  # the magnitude gate's level in sigmas of r (0: no gate)
+PC_GATE_LAMBDA = 26  # its EMA factor 1 - dt / horizon
+PC_GATE_LONGEST = 27  # [samples] the most gated samples between clean stretches of this length
+PC_GATE_NIS_LEVEL = 28  # a run opens only where the slow mean of NIS / sig^2 is under this (0: always)
+PC_GATE_NIS_RATE = 29  # dt / that slow mean's time constant
+N_PF_CONST = 30
 
 # pf_out[:]: what one step of the detector reports (records and stats)
 PO_Z = 0  # (3,)
 PO_ZP_MAX = 3
-PO_R = 4  # normalised magnitude residual (NaN without a measurement)
+PO_R = 4  # normalised magnitude residual (NaN without a measurement; kept on a sample the magnitude gate dropped)
 PO_FIRED = 5
 PO_LOCKED = 6
 PO_BUMP = 7  # [rad/s] gyro-bias bump sigma applied this step (0: none)
@@ -196,6 +208,7 @@ def pf_reset_state(state: np.ndarray) -> None:
     state[:, PS_S2] = 1.0
     state[:, PS_LAST_STEP] = -1.0
     state[:, PS_ARMED_SINCE] = -1.0
+    state[:, PS_GATE_NIS] = 3.0
 
 
 @njit(cache=True, inline="always")
@@ -628,6 +641,48 @@ def _glr_detector(ps, pc, k1, terms, scale, out):
 
 
 @njit(cache=True, inline="always")
+def pf_magnitude_gate(ps, pc, k1, r, nis):
+    """Whether to drop this sample from the update: the field-magnitude residual ``r`` (normalised,
+    attitude-free) says the magnetometer is off, so no attitude can explain the sample.
+
+    The sample is off where ``|r| / sig`` or the short window's ``z = g^2 / M`` (``g = sum lam^(t-k)
+    r_k / sig``, about chi-square(1) on healthy data) exceeds ``PC_GATE_SIGMA`` (squared for z). An off
+    sample is gated from ``PC_START`` on (the magnetometer-bias estimate still converges before) while
+    fewer than ``PC_GATE_LONGEST`` samples have been gated since the last ``PC_GATE_LONGEST`` clean ones
+    in a row (a lasting offset is the filter's to follow, or its own bias estimate's error), and, to
+    open a run, only where the slow mean of ``NIS / sig^2`` ``PS_GATE_NIS`` (time constant
+    ``PC_GATE_NIS_RATE``, on ungated samples) is under ``PC_GATE_NIS_LEVEL``: a filter whose innovations
+    were already large for the sensor's noise is lost, its residual is off through its own bias
+    estimate, and it needs the samples. ``sig`` is the noise scale of :func:`_magnitude_indication`
+    (``sqrt(max(s2, 1))``, s2 about (true / nominal noise)^2), before this step's update. Called before
+    the update, on samples with a measurement only.
+    """
+    s2 = ps[PS_S2]
+    sig = np.sqrt(s2 if s2 > 1.0 else 1.0)
+    lam = pc[PC_GATE_LAMBDA]
+    level = pc[PC_GATE_SIGMA]
+    ps[PS_GATE_G] = lam * ps[PS_GATE_G] + r / sig
+    ps[PS_GATE_M] = lam * lam * ps[PS_GATE_M] + 1.0
+    z = ps[PS_GATE_G] * ps[PS_GATE_G] / ps[PS_GATE_M]
+    off = not (abs(r) <= level * sig and z <= level * level)  # also NaN
+    if off:
+        ps[PS_GATE_CLEAN] = 0.0
+    else:
+        ps[PS_GATE_CLEAN] += 1.0
+        if ps[PS_GATE_CLEAN] >= pc[PC_GATE_LONGEST]:
+            ps[PS_GATE_RUN] = 0.0
+    in_run = ps[PS_GATE_CLEAN] == 0.0 and ps[PS_GATE_OPEN] > 0.5
+    may_open = pc[PC_GATE_NIS_LEVEL] <= 0.0 or ps[PS_GATE_NIS] < pc[PC_GATE_NIS_LEVEL]
+    gated = off and k1 >= pc[PC_START] and ps[PS_GATE_RUN] < pc[PC_GATE_LONGEST] and (in_run or may_open)
+    ps[PS_GATE_OPEN] = 1.0 if gated else 0.0
+    if gated:
+        ps[PS_GATE_RUN] += 1.0
+    elif np.isfinite(nis):
+        ps[PS_GATE_NIS] += pc[PC_GATE_NIS_RATE] * (nis / (sig * sig) - ps[PS_GATE_NIS])
+    return gated
+
+
+@njit(cache=True, inline="always")
 def pf_step(ps, pp, pc, k1, have_meas, r, terms, dx, P, counters, out):
     """One step of the detector for one filter, after its update has been committed.
 
@@ -639,7 +694,7 @@ def pf_step(ps, pp, pc, k1, have_meas, r, terms, dx, P, counters, out):
     """
     for j in range(N_PF_OUT):
         out[j] = 0.0
-    out[PO_R] = r if have_meas else np.nan
+    out[PO_R] = r  # NaN without a measurement; a sample the magnitude gate dropped keeps its residual
     indicated, sig = _magnitude_indication(ps, pc, have_meas, r, out)
     if indicated:
         ps[PS_LOCK_UNTIL] = k1 + pc[PC_LOCKOUT]

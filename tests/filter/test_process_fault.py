@@ -254,3 +254,94 @@ def test_the_single_axis_rule_keeps_a_stuck_axis_quiet_and_finds_a_pitch_step_la
     rule = first_detections(_gyro_step(1200.0, 60.0), single_axis_level=0.25)
     assert sum(bool(d) and d[0] < 1600 for d in shipped) == 3
     assert any(rule) and all(d[0] > 1800 for d in rule if d)
+
+
+def _gate_constants(level=5.0, horizon_s=10.0, longest=3, nis_level=6.0, start_s=0.0) -> np.ndarray:
+    pf = ProcessFaultConfig(
+        start_s=start_s, magnitude_gate_sigma=level, magnitude_gate_horizon_s=horizon_s, magnitude_gate_longest_s=float(longest), magnitude_gate_nis_level=nis_level
+    )
+    return pf.constants(1.0)
+
+
+def test_magnitude_gate_rules_by_hand():
+    """pf_magnitude_gate on a hand-made residual: an off sample (|r| or the window beyond 5 sigma)
+    is gated; at most ``longest`` (3) of them until 3 clean samples in a row; a run opens only while
+    the slow mean NIS is under its level, and goes on once open; nothing before ``start_s``."""
+    pc = _gate_constants()
+    state = np.zeros((1, PF.N_PF_STATE))
+    PF.pf_reset_state(state)
+    ps = state[0]
+    assert ps[PF.PS_GATE_NIS] == 3.0
+
+    def gate(rs, nis=3.0, k0=0):
+        return [bool(PF.pf_magnitude_gate(ps, pc, k0 + i, r, nis)) for i, r in enumerate(rs)]
+
+    assert gate([0.0] * 5) == [False] * 5
+    # 10 sigma for five samples: three gated, then the budget is spent while the residual stays off
+    assert gate([10.0] * 5) == [True, True, True, False, False]
+    # the window z = g^2 / M after the off samples: lam = 0.9, g decays by 0.9 a sample, M -> 1 / (1 - 0.81)
+    lam = 0.9
+    g, m = 0.0, 0.0
+    for r in [0.0] * 5 + [10.0] * 5:
+        g, m = lam * g + r, lam * lam * m + 1.0
+    clean = []
+    for _ in range(40):
+        g, m = lam * g, lam * lam * m + 1.0
+        clean.append(g * g / m <= 25.0)
+    first_clean = clean.index(True)
+    assert all(clean[first_clean:])
+    out = gate([0.0] * 40)
+    assert out == [False] * 40  # spent, then clean: none gated
+    assert ps[PF.PS_GATE_CLEAN] == 40 - first_clean and ps[PF.PS_GATE_RUN] == 0.0  # 3 clean in a row reset the budget
+    # a new fault: gated again from its first sample
+    assert gate([-10.0, -10.0]) == [True, True]
+    # while gated, the NIS is not averaged; after the fault it is, on the ungated samples
+    nis_before = ps[PF.PS_GATE_NIS]
+    gate([0.0] * 60)
+    assert ps[PF.PS_GATE_NIS] == nis_before  # NIS 3 on every sample: the mean stays 3
+    rate = pc[PF.PC_GATE_NIS_RATE]
+    gate([0.0], nis=100.0)
+    assert ps[PF.PS_GATE_NIS] == pytest.approx(3.0 + rate * 97.0)
+    for _ in range(200):
+        gate([0.0], nis=100.0)
+    assert ps[PF.PS_GATE_NIS] > 6.0
+    assert gate([10.0, 10.0]) == [False, False]  # a lost filter's residual opens no run
+
+    late = _gate_constants(start_s=50.0)
+    state2 = np.zeros((1, PF.N_PF_STATE))
+    PF.pf_reset_state(state2)
+    assert [bool(PF.pf_magnitude_gate(state2[0], late, k, 10.0, 3.0)) for k in (48, 49, 50, 51)] == [False, False, True, True]
+
+
+def test_magnitude_gate_drops_the_paper_fault_as_nan_samples(fault_traj, filter_cfg):
+    """The paper's fault (20000 nT on x, 5000-5200 s) with the gate at 5 sigma: the gated samples
+    lie in the fault's window (and up to 50 s after it, while the 10-s window's statistic decays from
+    the fault's 15-60 sigma: 35 s on these seeds) and
+    cover at least 195 of its 200; the filter runs exactly as one given NaN for those samples
+    (records equal but for the residual the gate keeps), and counts them, as skipped too.
+    Before the fault (the first 5000 s, after the 4000-s start) no sample is gated."""
+    sc, traj = fault_traj
+    gate = dataclasses.replace(filter_cfg, process_fault=dataclasses.replace(filter_cfg.process_fault, magnitude_gate_sigma=5.0))
+
+    def run(cfg, tr):
+        bf = BatchFilter(tr.n_traj, cfg, sc.dt_s)
+        bf.reset(slice(None), tr.q_BI_est0, "raukf", scenario=sc)
+        return bf, bf.run(tr, sc.n_steps, record=True)
+
+    bf, out = run(gate, traj)
+    t = traj.t_s[0, 1:]
+    gated = np.isnan(out.rec[:, :, K.REC_INNOV]) & np.isfinite(traj.mag_nT[:, 1:, 0])
+    assert list(bf.counters[:, K.CNT_GATED]) == list(gated.sum(axis=1))
+    for row in gated:
+        assert (t[row] >= 5000.0).all() and (t[row] < 5250.0).all()
+        assert ((t[row] >= 5000.0) & (t[row] < 5200.0)).sum() >= 195
+    dropped = traj.mag_nT.copy()
+    dropped[:, 1:][gated] = np.nan
+    bf_nan, out_nan = run(filter_cfg, dataclasses.replace(traj, mag_nT=dropped))
+    cols = [c for c in range(K.N_REC) if c != K.REC_R]
+    np.testing.assert_array_equal(out.rec[:, :, cols], out_nan.rec[:, :, cols])
+    np.testing.assert_array_equal(bf.q_hat, bf_nan.q_hat)
+    np.testing.assert_array_equal(bf.counters[:, K.CNT_SKIPPED], bf_nan.counters[:, K.CNT_SKIPPED])
+    assert np.isfinite(out.rec[:, :, K.REC_R][gated]).all()  # the gate's residual stays in the record
+    _, out_off = run(filter_cfg, traj)
+    assert not np.array_equal(out_off.rec[:, :, K.REC_ERR], out.rec[:, :, K.REC_ERR])
