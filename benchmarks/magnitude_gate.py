@@ -4,7 +4,7 @@ where the field-magnitude residual, which no attitude explains, says the sensor 
 constants and on ``innovation_select.py``'s pair, on development seeds only: the seed sets A-D of
 ``benchmarks/jump_guard.py``, all in the filter with the flat-line check (the twenty-ninth pass of issue 11).
 
-    python benchmarks/magnitude_gate.py    # -> results/magnitude_gate.md (about 9 minutes on 2 cores)
+    python benchmarks/magnitude_gate.py    # -> results/magnitude_gate.md (about 6 minutes on 2 cores)
 
 Why: where the pair's filters disagree in a magnetometer fault, the one that followed the faulty
 measurement has the smaller innovations, and the choice by innovations believes it

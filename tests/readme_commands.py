@@ -69,6 +69,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/innovation_select.py": ["--quick"],
         "benchmarks/referee_select.py": ["--quick"],
         "benchmarks/magnitude_gate.py": ["--quick"],
+        "benchmarks/choice_headroom.py": ["--quick"],
         "benchmarks/learned_select.py": ["--quick"],
         "benchmarks/episode_headroom.py": ["--quick"],
         "benchmarks/episode_choice.py": ["--quick"],

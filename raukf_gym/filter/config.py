@@ -138,8 +138,9 @@ class ProcessFaultConfig:
         0.0,
         lo=0.0,
         hi=1e3,
-        doc="beyond the paper: drop a magnetometer sample from the update (as a NaN one: no update, and the detector locks out as for a dropped sample) where the normalised field-magnitude "
-        "residual, or its window over magnitude_gate_horizon_s, is beyond this many sigmas: a measurement fault no attitude explains (0: no gate)",
+        doc="beyond the paper: drop a magnetometer sample from the update (as a NaN one: no update, and the detector locks out as for a dropped sample) "
+        "where the normalised field-magnitude residual, or its window over magnitude_gate_horizon_s, is beyond this many sigmas: a measurement fault "
+        "no attitude explains (0: no gate)",
     )
     magnitude_gate_horizon_s: float = param(10.0, lo=1.0, hi=1e5, doc="[s] the magnitude gate's exponential window")
     magnitude_gate_longest_s: float = param(
