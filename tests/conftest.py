@@ -71,6 +71,17 @@ def compiled_kernels(request):
     yield
 
 
+@pytest.fixture(scope="session")
+def script_server(tmp_path_factory):
+    """The README tests' ``python SCRIPT ...`` runner (``script_server.py``): one per worker,
+    started at its first script, after :func:`compiled_kernels`."""
+    from script_server import ScriptServer
+
+    server = ScriptServer(str(tmp_path_factory.mktemp("scripts")))
+    yield server
+    server.close()
+
+
 def pytest_collection_modifyitems(config, items):
     rank = {f"tests/{name}": i for i, name in enumerate(SLOW_FILES_FIRST)}
     items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))  # stable: a file keeps its own order

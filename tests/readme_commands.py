@@ -8,8 +8,6 @@ from __future__ import annotations
 import os
 import re
 import shlex
-import subprocess
-import sys
 
 from tiny import TINY_BENCHMARK, tiny_suite_file
 
@@ -135,13 +133,13 @@ def script_commands(speed: bool) -> list[str]:
     return [c for c in readme_commands() if is_script(c) and (shlex.split(c)[1] in SPEED_SCRIPTS) == speed]
 
 
-def run_script(cmd: str, workdir, env_cfg: str) -> None:
-    """Run a README script command on its tiny budget, its output in ``workdir`` (the scripts' own
+def run_script(cmd: str, workdir, env_cfg: str, server) -> None:
+    """Run a README script command on its tiny budget, as ``python SCRIPT ...`` in a fork of
+    ``server`` (a ``script_server.ScriptServer``), its output in ``workdir`` (the scripts' own
     default output is the repository's results/: a test writes elsewhere)."""
     words = shlex.split(cmd)
     mode = [w for w in words[2:3] if not w.startswith("-")]  # a script with modes (rollout_veto.py train | dev | suite): one output each
     out = workdir / ".".join([os.path.basename(words[1]), *mode, "md"])
-    r = subprocess.run([sys.executable, os.path.join(REPO, words[1]), *words[2:], *tiny_args(words[1:], env_cfg), "--out", str(out)],
-                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    r = server.run([os.path.join(REPO, words[1]), *words[2:], *tiny_args(words[1:], env_cfg), "--out", str(out)], cwd=os.getcwd(), timeout_s=600)
     assert r.returncode == 0, r.stderr[-3000:]
     assert out.exists()

@@ -5,22 +5,19 @@ copy of ``results/`` and no ``configs/``, on the tiny budgets of ``readme_comman
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 from readme_commands import readme_blocks, run_script, script_commands
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("cmd", script_commands(speed=False))
-def test_readme_script_runs(cmd, readme_workdir, tiny_env_config):
-    run_script(cmd, readme_workdir, tiny_env_config)
+def test_readme_script_runs(cmd, readme_workdir, tiny_env_config, script_server):
+    run_script(cmd, readme_workdir, tiny_env_config, script_server)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("i", range(len(readme_blocks("python"))))
-def test_readme_python_snippet_runs(i, readme_workdir):
+def test_readme_python_snippet_runs(i, readme_workdir, script_server):
     code = readme_blocks("python")[i]
-    r = subprocess.run([sys.executable, "-c", code], cwd=readme_workdir, capture_output=True, text=True, timeout=600)
+    r = script_server.run(["-c", code], cwd=readme_workdir, timeout_s=600)
     assert r.returncode == 0, r.stderr[-3000:]

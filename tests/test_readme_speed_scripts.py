@@ -10,5 +10,5 @@ from readme_commands import run_script, script_commands
 
 @pytest.mark.slow
 @pytest.mark.parametrize("cmd", script_commands(speed=True))
-def test_readme_speed_script_runs(cmd, readme_workdir, tiny_env_config):
-    run_script(cmd, readme_workdir, tiny_env_config)
+def test_readme_speed_script_runs(cmd, readme_workdir, tiny_env_config, script_server):
+    run_script(cmd, readme_workdir, tiny_env_config, script_server)
