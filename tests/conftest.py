@@ -28,8 +28,8 @@ from raukf_gym.sim.trajectory import generate_batch  # noqa: E402
 #: kernel into the checkout's numba cache (:func:`compiled_kernels`); the wheel test starts on the other (it compiles in its
 #: own venv), so that the README commands after it find the kernel compiled instead of compiling it
 #: a second time at once (about 45 s of a worker on a fresh clone). On a fresh clone the first
-#: worker's two files took 423 s with that compile, the second's 226 s, before the rest (381 s) was
-#: shared out (542 s in all, 2026-12-25). xdist's own order, the files with the most tests first, would
+#: worker's two files took 281 s with that compile, the second's 157 s, before the rest (316 s) was
+#: shared out (395 s in all, 2026-12-25, with the scripts run by ``script_server.py``). xdist's own order, the files with the most tests first, would
 #: start the README files, which hold few but long tests, near the end.
 SLOW_FILES_FIRST = (
     "test_readme_scripts.py", "test_wheel.py", "test_campaign.py", "test_readme_speed_scripts.py", "test_readme.py", "filter/test_process_fault.py",

@@ -123,8 +123,8 @@ def is_script(cmd: str) -> bool:
 
 
 #: the speed benchmarks among the scripts: their own test file, so that the two README script
-#: files run on both cores (on a fresh clone, 2026-12-25: 123 s for these, 343 s for the others
-#: with the kernel's compile)
+#: files run on both cores (on a fresh clone, 2026-12-25: 78 s for these, 188 s for the others
+#: with the kernel's compile, both run by ``script_server.py``)
 SPEED_SCRIPTS = ("benchmarks/perf_filter.py", "benchmarks/perf_env.py", "benchmarks/scaling.py", "benchmarks/simd_prototype.py", "benchmarks/perf_single_axis.py")
 
 
