@@ -75,6 +75,23 @@ def _run_script(argv: list[str]) -> int:
     return 0
 
 
+def _start_script(job: dict, replies) -> int:
+    """In the fork: the script's stdin, stdout, stderr and working directory, then the script; its exit status."""
+    try:
+        replies.close()  # a script, or a pool worker it leaves behind, must not hold the replies' pipe open
+        os.chdir(job["cwd"])
+        os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
+        os.dup2(os.open(job["stdout"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644), 1)
+        os.dup2(os.open(job["stderr"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644), 2)
+        sys.stdin, sys.stdout, sys.stderr = open(0, closefd=False), open(1, "w", closefd=False), open(2, "w", closefd=False)
+    except BaseException:
+        import traceback
+
+        traceback.print_exc()
+        return 1
+    return _run_script(job["argv"])
+
+
 def serve() -> None:
     reply_fd = os.dup(1)  # the replies' pipe; the server's own prints (and warnings) go to stderr
     os.dup2(2, 1)
@@ -85,25 +102,8 @@ def serve() -> None:
     for line in commands:
         job = json.loads(line)
         pid = os.fork()
-        if pid == 0:
-            code = 1
-            try:
-                replies.close()  # a script, or a pool worker it leaves behind, must not hold the replies' pipe open
-                os.chdir(job["cwd"])
-                os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
-                os.dup2(os.open(job["stdout"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644), 1)
-                os.dup2(os.open(job["stderr"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644), 2)
-                sys.stdin = open(0, closefd=False)
-                sys.stdout = open(1, "w", closefd=False)
-                sys.stderr = open(2, "w", closefd=False)
-                code = _run_script(job["argv"])
-            finally:
-                for stream in (sys.stdout, sys.stderr):
-                    try:
-                        stream.flush()
-                    except Exception:
-                        pass
-                os._exit(code)
+        if pid == 0:  # the script's process: it never returns to this loop, and ends as python ends (threads joined, atexit run, streams flushed)
+            sys.exit(_start_script(job, replies))
         replies.write(json.dumps({"pid": pid}) + "\n")
         replies.flush()
         _, status = os.waitpid(pid, 0)

@@ -1,6 +1,6 @@
 """The README tests' script runner (``script_server.py``) gives what ``python SCRIPT ...`` gives:
 exit status, stdout, stderr, ``sys.argv``, ``sys.path[0]``, working directory, ``__main__``,
-a traceback on an exception, a timeout that kills only the script."""
+atexit handlers, a traceback on an exception, a timeout that kills only the script."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import sys
 import pytest
 
 SCRIPT = """
-import os, sys
+import atexit, os, sys
 import sibling
+atexit.register(print, "at exit")
 print("argv", sys.argv[1:], "cwd", os.path.basename(os.getcwd()), "name", __name__, "sibling", sibling.VALUE)
 print("to stderr", file=sys.stderr)
 if sys.argv[1:] == ["raise"]:
@@ -41,6 +42,7 @@ def test_a_script_run_in_the_server_gives_what_python_gives(script, args, script
     alone = subprocess.run([sys.executable, path, *args], cwd=cwd, capture_output=True, text=True, timeout=60)
     assert served.returncode == alone.returncode == {"3": 3, "raise": 1, "message": 1}.get(args[0] if args else "", 0)
     assert served.stdout == alone.stdout and "cwd here name __main__ sibling 7" in served.stdout
+    assert served.stdout.endswith("at exit\n")  # the script ends as python ends
     if args == ["raise"]:  # the traceback's frames differ (runpy's), its last line does not
         assert served.stderr.splitlines()[-1] == alone.stderr.splitlines()[-1] == "ValueError: bad value"
         assert served.stderr.startswith("to stderr\nTraceback")
