@@ -1,7 +1,8 @@
 """Runs the README's benchmark scripts as ``python SCRIPT ARGS...`` would, in forks of one
 interpreter that has already imported the package and loaded its compiled kernels: a script then
-starts in well under a second instead of about 3 s (the interpreter, the imports and the numba
-cache of the filter kernel), which over the README's forty-odd scripts is about 100 s of a CI core.
+starts without the interpreter, the imports and the numba cache of the filter kernel (about 3 s
+each; a process pool it forks inherits the loaded kernel too). The two README script
+files, run one after the other with warm caches: 337 s and 327 s before, 281 s and 242 s after.
 
 The server is its own process (started with this file as its script, single-threaded, so a fork
 of it is safe), not the pytest worker (whose execnet threads a fork would copy mid-flight). Each
