@@ -14,7 +14,7 @@ import yaml
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from tiny import TINY_ENV, as_set, train_args  # noqa: E402
+from tiny import TINY_ENV, as_set, load_kernels, train_args  # noqa: E402
 
 from raukf_gym.filter.config import FilterConfig  # noqa: E402
 from raukf_gym.sim.faults import FaultConfig  # noqa: E402
@@ -57,14 +57,7 @@ def compiled_kernels(request):
     with open(COMPILE_LOCK, "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            import gymnasium as gym
-
-            import raukf_gym  # noqa: F401  (registers the env)
-
-            env = gym.make("raukf_gym/RAUKF-v2")
-            env.reset(seed=0)
-            env.step(env.action_space.sample())
-            env.close()
+            load_kernels()
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
     _compiled = True

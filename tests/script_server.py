@@ -24,26 +24,23 @@ import select
 import signal
 import subprocess
 import sys
+import time
 
 
 def _preload() -> None:
     """What every script would load on its own: the package, its plotting backend and the filter
-    kernel's compiled code (one env reset and step, as ``conftest.compiled_kernels``)."""
+    kernel's compiled code (as ``conftest.compiled_kernels``)."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import gymnasium as gym
     import numpy  # noqa: F401
     import scipy.stats  # noqa: F401
     import yaml  # noqa: F401
+    from tiny import load_kernels  # this file's folder, tests/, is sys.path[0]
 
-    import raukf_gym  # noqa: F401  (registers the env)
     import raukf_gym.evaluation  # noqa: F401
 
-    env = gym.make("raukf_gym/RAUKF-v2")
-    env.reset(seed=0)
-    env.step(env.action_space.sample())
-    env.close()
+    load_kernels()
 
 
 def _run_script(argv: list[str]) -> int:
@@ -121,19 +118,26 @@ class ScriptServer:
     def __init__(self, scratch_dir: str) -> None:
         self.scratch_dir = scratch_dir
         self.proc: subprocess.Popen | None = None
+        self.pending = b""  # reply bytes read from the pipe, not yet a whole line
         self.n_runs = 0
 
-    def _reply(self, timeout_s: float | None) -> dict:
-        ready, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
-        if not ready:
-            raise TimeoutError
-        line = self.proc.stdout.readline()
-        if not line:
-            raise RuntimeError(f"the script server ended (status {self.proc.wait()})")
+    def _reply(self, timeout_s: float) -> dict:
+        """The server's next reply line, read from the pipe's bytes: a buffered reader could hold
+        the ``rc`` line read with the ``pid`` one, where ``select`` no longer sees it."""
+        deadline = time.monotonic() + timeout_s
+        while b"\n" not in self.pending:
+            ready, _, _ = select.select([self.proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
+            if not ready:
+                raise TimeoutError
+            chunk = os.read(self.proc.stdout.fileno(), 65536)
+            if not chunk:
+                raise RuntimeError(f"the script server ended (status {self.proc.wait()})")
+            self.pending += chunk
+        line, self.pending = self.pending.split(b"\n", 1)
         return json.loads(line)
 
     def _start(self) -> None:
-        self.proc = subprocess.Popen([sys.executable, os.path.abspath(__file__)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+        self.proc = subprocess.Popen([sys.executable, os.path.abspath(__file__)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0)
         assert self._reply(600.0) == {"ready": True}
 
     def run(self, argv: list[str], cwd: str, timeout_s: float) -> subprocess.CompletedProcess:
@@ -142,8 +146,9 @@ class ScriptServer:
         self.n_runs += 1
         out = os.path.join(self.scratch_dir, f"script_{self.n_runs}.stdout")
         err = os.path.join(self.scratch_dir, f"script_{self.n_runs}.stderr")
-        self.proc.stdin.write(json.dumps({"argv": argv, "cwd": str(cwd), "stdout": out, "stderr": err}) + "\n")
-        self.proc.stdin.flush()
+        command = (json.dumps({"argv": argv, "cwd": str(cwd), "stdout": out, "stderr": err}) + "\n").encode()
+        while command:  # an unbuffered pipe may take part of a long line (a README snippet) at a time
+            command = command[self.proc.stdin.write(command) :]
         pid = self._reply(60.0)["pid"]
         try:
             rc = self._reply(timeout_s)["rc"]

@@ -63,3 +63,22 @@ def test_a_timeout_kills_the_script_and_the_server_runs_the_next(script, script_
     with pytest.raises(subprocess.TimeoutExpired):
         script_server.run([path, "sleep"], cwd=cwd, timeout_s=2)
     assert script_server.run([path, "5"], cwd=cwd, timeout_s=60).returncode == 5
+
+
+def test_two_replies_that_arrive_at_once_are_both_read(tmp_path):
+    """A fast script's ``pid`` and ``rc`` lines can reach the pipe together: the second is read
+    from what was already taken off the pipe, not waited for."""
+    import os
+    import types
+
+    from script_server import ScriptServer
+
+    read_fd, write_fd = os.pipe()
+    client = ScriptServer(str(tmp_path))
+    client.proc = types.SimpleNamespace(stdout=os.fdopen(read_fd, "rb"))  # buffered, as a Popen pipe is by default
+    os.write(write_fd, b'{"pid": 12}\n{"rc": 3}\n')
+    assert client._reply(1.0) == {"pid": 12}
+    assert client._reply(1.0) == {"rc": 3}
+    with pytest.raises(TimeoutError):
+        client._reply(0.1)
+    os.close(write_fd)

@@ -10,6 +10,19 @@ N_ACT = len(EnvConfig().action.learned())  # gamma, chi2_threshold, pf_threshold
 TINY_ENV = {"episode_duration_s": 1000.0, "decision_interval_s": 100.0}  # 10 env steps per episode
 
 
+def load_kernels() -> None:
+    """One env reset and step: the trajectory, field and filter kernels compiled into the checkout's
+    numba cache, or loaded from it (``conftest.compiled_kernels``, ``script_server.py``)."""
+    import gymnasium as gym
+
+    import raukf_gym  # noqa: F401  (registers the env)
+
+    env = gym.make("raukf_gym/RAUKF-v2")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    env.close()
+
+
 def tiny_suite_file(env_cfg: str) -> str:
     """A two-scenario validation suite of 1000-s episodes next to ``env_cfg`` (written once)."""
     import os
