@@ -63,14 +63,17 @@ def referee_label(referee: str, smooth_s: float | None) -> str:
     return f"pair, the one nearer the {referee} filter ({how}) where they disagree"
 
 
-def referee_choice(rec_first: np.ndarray, rec_second: np.ndarray, q_referee: np.ndarray, n_samples: int, fallback: np.ndarray, smooth: int | None) -> np.ndarray:
+def referee_choice(
+    rec_first: np.ndarray, rec_second: np.ndarray, q_referee: np.ndarray, n_samples: int, fallback: np.ndarray, smooth: int | None, sides_within: float = 1.0
+) -> np.ndarray:
     """Per sample, True where the first filter's estimate is no farther from the referee's
     (``q_referee (m, 4)``, NaN-padded to ``n_samples``) than the second's is (``smooth`` None),
     or where the mean of that distance difference over the samples ``k - smooth + 1 .. k`` that
     have one is <= 0 (each estimate is known at its own sample, so the window ends there). A
     sample has one where the referee has an estimate no farther from the nearer of the two than
-    they are apart; where none in that span has, ``fallback (n_samples,)`` (the pair's choice by
-    innovations, :func:`innovation_choice`, computed once per episode for every referee)."""
+    ``sides_within`` x their distance apart; where none in that span has, ``fallback (n_samples,)``
+    (the pair's choice by innovations, :func:`innovation_choice`, computed once per episode for
+    every referee)."""
     from raukf_gym.evaluation import attitude_difference_deg, nan_padded
     from raukf_gym.filter import kernel as K
 
@@ -78,7 +81,7 @@ def referee_choice(rec_first: np.ndarray, rec_second: np.ndarray, q_referee: np.
     r = np.concatenate([q_referee, np.full((n_samples - len(q_referee), 4), np.nan)]) if len(q_referee) < n_samples else q_referee
     d_a, d_b, d_ab = (attitude_difference_deg(x, y) for x, y in ((a, r), (b, r), (a, b)))
     diff = d_a - d_b
-    ok = np.isfinite(diff) & (np.minimum(d_a, d_b) <= d_ab)  # a referee farther from both than they are apart (lost) sides with neither
+    ok = np.isfinite(diff) & (np.minimum(d_a, d_b) <= sides_within * d_ab)  # a referee farther from both than they are apart (lost) sides with neither
     if smooth is not None:
         total = np.concatenate([[0.0], np.cumsum(np.where(ok, diff, 0.0))])
         count = np.concatenate([[0], np.cumsum(ok)])

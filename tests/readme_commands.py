@@ -68,6 +68,7 @@ def tiny_args(words: list[str], env_cfg: str) -> list[str]:
         "benchmarks/referee_select.py": ["--quick"],
         "benchmarks/magnitude_gate.py": ["--quick"],
         "benchmarks/choice_headroom.py": ["--quick"],
+        "benchmarks/dead_reckoning_select.py": ["--quick"],
         "benchmarks/learned_select.py": ["--quick"],
         "benchmarks/episode_headroom.py": ["--quick"],
         "benchmarks/episode_choice.py": ["--quick"],

@@ -146,7 +146,9 @@ REC_PF_LOCKED = 46  # 1 in a measurement-fault lockout
 REC_PF_BUMP = 47  # [rad/s] bump sigma applied (0: none)
 REC_PF_GLR = 48  # the bias-step GLR statistic (0 when it is off)
 REC_Q_HAT = 49  # the committed attitude estimate q_hat (4; scalar last, as the state): a cross-check between two filters reads it, no truth
-N_REC = 53
+REC_GB_HAT = 53  # the committed gyro-bias estimate beta [rad/s] (3): a gyro dead reckoning from the estimate reads it, no truth
+REC_MB_HAT = 56  # the committed magnetometer-bias estimate b_m [nT] (3): a dead reckoning's predicted measurement reads it, no truth
+N_REC = 59
 
 JITTER_LEVELS = (1e-10, 1e-7, 1e-4)
 
@@ -720,12 +722,14 @@ def _record_truth(rb, err_deg, nees, rv, beta_b, bm_b, truth_t, k1):
 
 
 @njit(cache=True, inline="always")
-def _record_filter(rb, e, nis, fault, r_scale, Q_b, P_b, pfo, qh):
+def _record_filter(rb, e, nis, fault, r_scale, Q_b, P_b, pfo, qh, beta_b, bm_b):
     """The filter columns of one record row (innovation, tests, Q, P, R scaling, fault isolation,
-    the attitude estimate)."""
+    the attitude, gyro-bias and magnetometer-bias estimates)."""
     for i in range(4):
         rb[REC_Q_HAT + i] = qh[i]
     for i in range(3):
+        rb[REC_GB_HAT + i] = beta_b[i]
+        rb[REC_MB_HAT + i] = bm_b[i]
         rb[REC_INNOV + i] = e[i]
         rb[REC_RSCALE + i] = r_scale[i]
         rb[REC_QCROSS + i] = Q_b[i, i + 3]
@@ -866,7 +870,7 @@ def _run_filter(b, st, se, cn, tr, n_steps, stats_b, rec_b, scr):
             if rec_b.shape[0] > 0:
                 _record_truth(rec_b[it], err_deg, nees, rv, beta_b, bm_b, truth_t, k1)
         if rec_b.shape[0] > 0:
-            _record_filter(rec_b[it], e, nis, fault, r_scale, Q_b, P_b, pfo, qh)
+            _record_filter(rec_b[it], e, nis, fault, r_scale, Q_b, P_b, pfo, qh, beta_b, bm_b)
 
 
 @njit(cache=True, nogil=True)
