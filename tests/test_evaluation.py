@@ -689,9 +689,10 @@ def test_cross_checked_records_take_the_first_filter_where_the_estimates_agree_b
         return r
 
     first, second = rec([0.0, 0.1, 0.3, 10.0, 0.0], 1.0), rec([0.0, 0.0, 0.0, 10.1, 0.0], 2.0)
-    second[3, K.REC_Q_HAT :] *= -1.0  # the same attitude
+    second[3, K.REC_Q_HAT : K.REC_Q_HAT + 4] *= -1.0  # the same attitude
     first[4, K.REC_Q_HAT] = np.nan
-    np.testing.assert_allclose(attitude_difference_deg(first[:4, K.REC_Q_HAT :], second[:4, K.REC_Q_HAT :]), [0.0, 0.1, 0.3, 0.1], atol=1e-9)
+    q_first, q_second = first[:4, K.REC_Q_HAT : K.REC_Q_HAT + 4], second[:4, K.REC_Q_HAT : K.REC_Q_HAT + 4]
+    np.testing.assert_allclose(attitude_difference_deg(q_first, q_second), [0.0, 0.1, 0.3, 0.1], atol=1e-9)
     out, share = cross_checked_records(first, second, 0.2, 5)
     assert out[:, K.REC_ERR].tolist() == [1.0, 1.0, 2.0, 1.0, 2.0] and share == 0.6
     out, share = cross_checked_records(first[:2], second, 0.2, 5)  # the first stopped after two samples
