@@ -28,7 +28,9 @@ ways to keep it to the magnetometer faults, each added after the run before it (
   them (a gyro fault's dead reckoning runs away from both); or not from a process-fault detection
   on (:func:`spans_before_detections`); or only from a magnetometer jump on
   (:func:`magnetometer_jumps`, :func:`spans_after_jumps`); or until its predicted measurement
-  drifts from the measurement (:func:`drift_latched`).
+  drifts from the measurement (:func:`drift_latched`); or not from the first decision interval on
+  in which the second filter's NIS-jump guard is on (its chi-square threshold at the top of its
+  range: the guard read a NIS jump with a healthy field magnitude as a process fault).
 
 Each choice is taken sample by sample (the first where its estimate is no farther from the dead
 reckoning than the second's), two also over the last :data:`SMOOTH_S` s, by ``referee_select.py``'s
@@ -98,6 +100,11 @@ JUMP_BEFORE_S = 600.0  # [s] a jump this long before a disagreement began, or du
 #: over the CHOSEN_WINDOW_S before the anchor (the second filter's), and is out for the rest of the span from then on.
 DRIFT_GROWTH = 3.0
 DRIFT_INITIAL_S = 10.0  # [s]
+#: the fifth run's cut: the second filter's NIS-jump guard (``,nis_jump=6.3``) takes a NIS jump with a healthy field magnitude for
+#: a process fault and holds its chi-square threshold at the top of its range. Its trigger is a reading of the fault's kind made
+#: from the observations (no truth), so from the first decision interval it is on (or GUARD_BEFORE_S before a disagreement) the
+#: rest of the disagreement is left to the innovations
+GUARD_BEFORE_S = 600.0  # [s]
 INNOVATIONS_LABEL = pair_label(CHOSEN_WINDOW_S)
 #: where the dead reckoning is the referee: every disagreement, a flag of the second filter, flags of both at once
 SPANS = ("where they disagree", "in a magnitude-residual flag of the second filter", "in magnitude-residual flags of both filters at once")
@@ -106,7 +113,8 @@ SPANS = ("where they disagree", "in a magnitude-residual flag of the second filt
 #: filter that trusts it, so the second run added two ways to keep it out there: a referee that must be much nearer one filter than
 #: they are apart (a gyro fault's dead reckoning runs away from both), and the detectors' detections of a gyro-bias step.
 #: The third run added the next two: the dead reckoning only where a magnetometer jump came shortly before or during the disagreement;
-#: the fourth the last two: the drift latch (the sixth element).
+#: the fourth the next two: the drift latch (the sixth element); the fifth the last two: the fourth element "guard", the cut at the
+#: second filter's guard instead of at the detections.
 CHOICES = (
     (SPANS[0], None, 1.0, False, False, False),
     (SPANS[0], SMOOTH_S, 1.0, False, False, False),
@@ -122,13 +130,19 @@ CHOICES = (
     (SPANS[0], None, 0.5, False, True, False),
     (SPANS[0], None, 1.0, False, False, True),
     (SPANS[0], None, 0.5, False, False, True),
+    (SPANS[0], None, 1.0, "guard", False, False),
+    (SPANS[0], None, 1.0, "guard", False, True),
 )
 
 
-def dead_reckoning_label(span: str, smooth_s: float | None, sides_within: float = 1.0, detections: bool = False, jumps: bool = False, drift: bool = False) -> str:
+def dead_reckoning_label(span: str, smooth_s: float | None, sides_within: float = 1.0, detections: bool | str = False, jumps: bool = False, drift: bool = False) -> str:
     how = "sample by sample" if smooth_s is None else f"over the last {smooth_s:g} s"
     near = "" if sides_within == 1.0 else f", within {sides_within:g} x their distance of one"
-    detected = f", none from a process-fault detection on (or {DETECTION_BEFORE_S:g} s before)" if detections else ""
+    detected = {
+        False: "",
+        True: f", none from a process-fault detection on (or {DETECTION_BEFORE_S:g} s before)",
+        "guard": f", none from the second filter's guard on (or {GUARD_BEFORE_S:g} s before)",
+    }[detections]
     jumped = f", only from a magnetometer jump on (or {JUMP_BEFORE_S:g} s before)" if jumps else ""
     drifted = f", out once its measurement residual grows {DRIFT_GROWTH:g} x" if drift else ""
     return f"pair, the one nearer the gyro's dead reckoning {span} ({how}{near}{detected}{jumped}{drifted})"
@@ -292,9 +306,10 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool) -> list[d
         res = {"label": lab, "scenario": scenario, "rmse": [r["attitude_rmse_deg"] for r in rows], "fw_max": [r["fault_window_max_deg"] for r in rows]}
         return res | ({"accuracy": summed_accuracy(counts)} if counts is not None else {})
 
-    core, out, records = None, [], {}
+    core, out, records, thresholds = None, [], {}, []
     for lab, spec in FILTERS.items():
-        run_core, recs = run_episodes(cfg, policy_from_spec(spec, cfg), seeds, scenario_draw(cfg, sc.faults))
+        on_step = (lambda c: thresholds.append(c.params["chi2_threshold"].copy())) if lab == "guarded constant" else None  # in force, per interval
+        run_core, recs = run_episodes(cfg, policy_from_spec(spec, cfg), seeds, scenario_draw(cfg, sc.faults), on_step=on_step)
         core = run_core if core is None else core  # the same episodes (seeds, draws): one core's gyro for all
         del run_core
         out.append(result(lab, recs))
@@ -311,7 +326,8 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool) -> list[d
 
     by_innovations = [innovation_choice(a, b, n, window) for a, b in zip(first, second, strict=True)]
     pair(INNOVATIONS_LABEL, by_innovations)
-    before = int(round(DETECTION_BEFORE_S / dt_s))
+    before, guard_before = int(round(DETECTION_BEFORE_S / dt_s)), int(round(GUARD_BEFORE_S / dt_s))
+    guard_on = np.asarray(thresholds) >= 0.999 * cfg.action.chi2_threshold.hi  # (intervals, seeds): the guard holds the top of the range
     jump_window, jump_before, drift_initial = (int(round(x / dt_s)) for x in (JUMP_WINDOW_S, JUMP_BEFORE_S, DRIFT_INITIAL_S))
     # record row j is the estimate after the update by sample j + 1's measurement, with sample j + 1's reference field
     mag_rows, b_ref_rows = core.traj.mag_nT[:, 1:], core.traj.b_ref_filter_I_nT[:, 1:]
@@ -325,7 +341,10 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool) -> list[d
         for key in referees:
             span, cut, jumped, drift = key
             spans, on_first = spans_of[span]
-            spans = spans_before_detections(spans, detected, before) if cut else spans
+            if cut == "guard":  # from the first sample of each interval the guard was on in
+                spans = spans_before_detections(spans, np.flatnonzero(guard_on[:, i]) * cfg.interval_steps, guard_before)
+            elif cut:
+                spans = spans_before_detections(spans, detected, before)
             spans = spans_after_jumps(spans, jumps, jump_before) if jumped else spans
             anchor_rec = a if on_first else pair_records(a, b, n, by_innovations[i])
             referee = dead_reckoning_referee(anchor_rec, gyro[i], spans, n, dt_s)
@@ -388,7 +407,9 @@ def main() -> None:
         f"{JUMP_WINDOW_S:g} s) that came at most {JUMP_BEFORE_S:g} s before or during it; or until the dead reckoning's predicted measurement "
         f"(the anchor's magnetometer-bias estimate) leaves the measurement by more than {DRIFT_GROWTH:g} x the larger of its mean over the "
         f"disagreement's first {DRIFT_INITIAL_S:g} s and the second filter's innovation RMS over the {CHOSEN_WINDOW_S:g} s before it (a gyro "
-        "fault's drift). Cells: the mean RMSE / the reference's, then the mean fault-window maximum / the reference's where the scenario has a "
+        f"fault's drift); or, where the row says so, from the first decision interval on in which the second filter's NIS-jump guard held "
+        f"its chi-square threshold at the top (taking the NIS rise for a process fault) that began at most {GUARD_BEFORE_S:g} s before the "
+        "disagreement or during it. Cells: the mean RMSE / the reference's, then the mean fault-window maximum / the reference's where the scenario has a "
         "fault; against the shipped constant, then against the re-tuned one. " + paired_episode_text(n_draws) + " Development seeds only, in no "
         "suite (the seed sets of `results/jump_guard.md`).",
         *sections,
