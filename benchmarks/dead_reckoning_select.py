@@ -105,6 +105,7 @@ DRIFT_INITIAL_S = 10.0  # [s]
 #: from the observations (no truth), so from the first decision interval it is on (or GUARD_BEFORE_S before a disagreement) the
 #: rest of the disagreement is left to the innovations
 GUARD_BEFORE_S = 600.0  # [s]
+FRESH_SEEDS = 32  # seeds per scenario of a fresh set (--fresh-base-seed), as set B
 INNOVATIONS_LABEL = pair_label(CHOSEN_WINDOW_S)
 #: where the dead reckoning is the referee: every disagreement, a flag of the second filter, flags of both at once
 SPANS = ("where they disagree", "in a magnitude-residual flag of the second filter", "in magnitude-residual flags of both filters at once")
@@ -360,14 +361,30 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool) -> list[d
 
 
 def main() -> None:
+    def fresh_set(ap) -> None:
+        ap.add_argument(
+            "--fresh-base-seed",
+            type=int,
+            default=None,
+            help=f"instead of sets A-D, one fresh set of the suite's scenarios on BASE + 1000 k + i, {FRESH_SEEDS} seeds per scenario",
+        )
+
     ap, args = parse_dev_args(
         __doc__.split("\n\n")[0],
         os.path.join(REPO, "results", "dead_reckoning_select.md"),
         "a smoke run (tests): 2 seeds of one scenario of the first seed set; not the benchmark",
+        fresh_set,
     )
     from raukf_gym.atomic import write_text_atomic
 
-    seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
+    base = args.fresh_base_seed
+    if base is not None and not 0 <= base <= 2**31 - 1 - 1000 * 20 - FRESH_SEEDS:
+        ap.exit(2, f"error: --fresh-base-seed {base}: 0 to {2**31 - 1 - 1000 * 20 - FRESH_SEEDS}\n")
+
+    if base is not None:
+        seed_sets = [(f"E: {base:,} + 1000 k + i, run after the thirty-first pass's choices were fixed", 2 if args.quick else FRESH_SEEDS, base, False)]
+    else:
+        seed_sets = [(SEED_SETS[0][0], 2, SEED_SETS[0][2], False)] if args.quick else SEED_SETS
     choices = [INNOVATIONS_LABEL, *(dead_reckoning_label(*c) for c in CHOICES)]
     labels = [*FILTERS, *choices]
     n_draws = 20 if args.quick else N_TEST_DRAWS
@@ -387,10 +404,11 @@ def main() -> None:
                 for lab in choices:
                     accuracy_rows.append(f"| {name.split(':')[0]} | `{sc}` | {lab.removeprefix('pair, ')} | {accuracy_cells(by[(lab, sc)]['accuracy'])} |")
     el = time.perf_counter() - t0
+    made_by = dev_command(ap, args, "dead_reckoning_select.py", "" if base is None else f" --fresh-base-seed {base}")
     lines = [
         "# Which filter of a cross-checked pair to believe where they disagree, by the gyro's dead reckoning (development seeds)",
         "",
-        f"Made by `{dev_command(ap, args, 'dead_reckoning_select.py')}` on {time.strftime('%Y-%m-%d')} in {el:.0f} s. In the filter with the "
+        f"Made by `{made_by}` on {time.strftime('%Y-%m-%d')} in {el:.0f} s. In the filter with the "
         "flat-line check, as `referee_select.md`: the shipped constant, the re-tuned one and the guarded shipped constant; then the "
         f"cross-checked pair ({PAIR_TOLERANCE_DEG:g} deg; the re-tuned constant first, the guarded shipped constant second) that believes, where "
         f"the two estimates disagree, the filter whose innovations had the smaller mean square over the last {CHOSEN_WINDOW_S:g} s (the "
@@ -410,8 +428,10 @@ def main() -> None:
         f"fault's drift); or, where the row says so, from the first decision interval on in which the second filter's NIS-jump guard held "
         f"its chi-square threshold at the top (taking the NIS rise for a process fault) that began at most {GUARD_BEFORE_S:g} s before the "
         "disagreement or during it. Cells: the mean RMSE / the reference's, then the mean fault-window maximum / the reference's where the scenario has a "
-        "fault; against the shipped constant, then against the re-tuned one. " + paired_episode_text(n_draws) + " Development seeds only, in no "
-        "suite (the seed sets of `results/jump_guard.md`).",
+        "fault; against the shipped constant, then against the re-tuned one. "
+        + paired_episode_text(n_draws)
+        + " Development seeds only, in no "
+        + ("suite (the seed sets of `results/jump_guard.md`)." if base is None else "suite: a set no script had scored, run once after the choices were fixed."),
         *sections,
         "",
         f"## The chance of a {TEST_SEEDS_PER_SCENARIO}-seed campaign, against both constants at once",

@@ -175,3 +175,14 @@ def test_the_drift_latch_drops_the_referee_once_its_residual_grows_beyond_the_le
     faulty = b_ref + [0.0, 500.0, 0.0]
     faulty[3] = np.nan
     assert np.array_equal(drift_latched(referee, rec, [(0, 1, 10)], faulty, b_ref, floor, 2, 3.0), referee)
+
+
+def test_a_fresh_base_seed_out_of_range_is_one_line_exit_2_and_nothing_written(tmp_path):
+    import subprocess
+
+    out = tmp_path / "fresh.md"
+    script = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "dead_reckoning_select.py")
+    r = subprocess.run([sys.executable, script, "--fresh-base-seed", "-5", "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [f"error: --fresh-base-seed -5: 0 to {2**31 - 1 - 1000 * 20 - 32}"]
+    assert not out.exists()
