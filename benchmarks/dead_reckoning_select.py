@@ -5,7 +5,7 @@ the choice by innovations (``,select_window_s=1000``, the twenty-second pass), o
 seeds only: the seed sets A-D of ``benchmarks/jump_guard.py``, all in the filter with the flat-line
 check, as ``benchmarks/referee_select.py`` (the thirty-first pass of issue 11).
 
-    python benchmarks/dead_reckoning_select.py    # -> results/dead_reckoning_select.md (about 6.5 minutes on 2 cores)
+    python benchmarks/dead_reckoning_select.py    # -> results/dead_reckoning_select.md (about 6.5-7.5 minutes on 2 cores)
 
 Why the gyro: ``choice_headroom.md`` shows that on sets A and B a choice believing the better
 filter at every sample would meet both targets, while every choice tried reads something the
@@ -161,15 +161,21 @@ def magnetometer_jumps(innovation_nT: np.ndarray, window: int, sigma: float) -> 
     return np.flatnonzero(np.isfinite(sq) & np.isfinite(ms) & (sq > sigma**2 * ms))
 
 
+def first_event(events: np.ndarray, lo: int, end: int) -> int | None:
+    """The first of the sorted sample indices ``events`` in ``lo .. end - 1``, or None."""
+    i = np.searchsorted(events, lo)
+    return int(events[i]) if i < len(events) and events[i] < end else None
+
+
 def spans_after_jumps(spans: list[tuple[int, int, int]], jumps: np.ndarray, before: int) -> list[tuple[int, int, int]]:
     """Each span ``(anchor, first, end)`` from its first magnetometer jump (sample indices ``jumps``,
     sorted) at or after ``anchor - before`` on (a jump before its first sample: from its first
     sample); a span without one is dropped."""
     out = []
     for anchor, first, end in spans:
-        i = np.searchsorted(jumps, anchor - before)
-        if i < len(jumps) and jumps[i] < end:
-            out.append((anchor, max(first, int(jumps[i])), end))
+        jump = first_event(jumps, anchor - before, end)
+        if jump is not None:
+            out.append((anchor, max(first, jump), end))
     return out
 
 
@@ -222,8 +228,8 @@ def spans_before_detections(spans: list[tuple[int, int, int]], detected: np.ndar
     then), the innovations from it; a span with a detection at or before its first sample is dropped."""
     out = []
     for anchor, first, end in spans:
-        i = np.searchsorted(detected, anchor - before)
-        cut = int(detected[i]) if i < len(detected) and detected[i] < end else end
+        cut = first_event(detected, anchor - before, end)
+        cut = end if cut is None else cut
         if cut > first:
             out.append((anchor, first, cut))
     return out
@@ -233,10 +239,9 @@ def predicted_residual_nT(q: np.ndarray, b_ref_nT: np.ndarray, bm_nT: np.ndarray
     """``(m,)``: ``|y - (A(q) b_ref + b_m)|`` per row of the attitudes ``q (m, 4)`` (scalar last), the
     filters' reference field ``b_ref_nT (m, 3)`` (inertial), one magnetometer-bias estimate ``bm_nT (3,)``
     and the measurements ``mag_nT (m, 3)`` (NaN without one): the measurement model of the kernel."""
-    rho, q4 = q[:, :3], q[:, 3:4]
-    d = q4**2 - np.sum(rho**2, axis=1, keepdims=True)
-    predicted = d * b_ref_nT + 2.0 * np.sum(rho * b_ref_nT, axis=1, keepdims=True) * rho - 2.0 * q4 * np.cross(rho, b_ref_nT)
-    return np.linalg.norm(mag_nT - predicted - bm_nT, axis=1)
+    from raukf_gym.sim.trajectory import rotate_batch
+
+    return np.linalg.norm(mag_nT - rotate_batch(q, b_ref_nT) - bm_nT, axis=1)
 
 
 def drift_latched(
@@ -321,34 +326,38 @@ def run_cell(scenario: str, n_seeds: int, base_seed: int, extra: bool) -> list[d
     n = core.n_samples
     gyro = [np.ascontiguousarray(core.traj.gyro_rad_s[i]) for i in range(len(seeds))]
 
-    def pair(lab: str, believe: list[np.ndarray]) -> None:
+    def pair(lab: str, believe: list[np.ndarray], recs: list[np.ndarray] | None = None) -> None:
         counts = [choice_accuracy(a, b, n, c, s.faults, dt_s, sc.fault_tail_s) for a, b, c, s in zip(first, second, believe, core.scenarios, strict=True)]
-        out.append(result(lab, [pair_records(a, b, n, c) for a, b, c in zip(first, second, believe, strict=True)], counts))
+        out.append(result(lab, recs or [pair_records(a, b, n, c) for a, b, c in zip(first, second, believe, strict=True)], counts))
 
     by_innovations = [innovation_choice(a, b, n, window) for a, b in zip(first, second, strict=True)]
-    pair(INNOVATIONS_LABEL, by_innovations)
+    innovation_records = [pair_records(a, b, n, c) for a, b, c in zip(first, second, by_innovations, strict=True)]  # also the flags' anchors
+    pair(INNOVATIONS_LABEL, by_innovations, innovation_records)
     before, guard_before = int(round(DETECTION_BEFORE_S / dt_s)), int(round(GUARD_BEFORE_S / dt_s))
     guard_on = np.asarray(thresholds) >= 0.999 * cfg.action.chi2_threshold.hi  # (intervals, seeds): the guard holds the top of the range
     jump_window, jump_before, drift_initial = (int(round(x / dt_s)) for x in (JUMP_WINDOW_S, JUMP_BEFORE_S, DRIFT_INITIAL_S))
     # record row j is the estimate after the update by sample j + 1's measurement, with sample j + 1's reference field
     mag_rows, b_ref_rows = core.traj.mag_nT[:, 1:], core.traj.b_ref_filter_I_nT[:, 1:]
     referees = {c[:1] + c[3:]: [] for c in CHOICES}  # (span, cut at detections, after jumps, drift latch) -> per episode
-    for i, (a, b) in enumerate(zip(first, second, strict=True)):
+    for i, (a, b, innovations_rec) in enumerate(zip(first, second, innovation_records, strict=True)):
         detected = np.flatnonzero((a[:, K.REC_PF_FIRED] > 0.5) | (b[:, K.REC_PF_FIRED] > 0.5))  # either filter's detector
         # a jump of the measurement shows in both filters' innovations at once; one filter's own large update (a guard's Q bump) in its own only
         jumps = np.intersect1d(*(magnetometer_jumps(r[:, K.REC_INNOV : K.REC_INNOV + 3], jump_window, JUMP_SIGMA) for r in (a, b)))
         spans_of = episode_spans(a, b, n, dt_s)
         floor_nT = np.sqrt(trailing_mean_square(b[:, K.REC_INNOV : K.REC_INNOV + 3], window))
+        reckoned = {}  # (span, cut, jumped) -> (spans, anchor records, referee): the drift latch's rows reuse its dead reckoning
         for key in referees:
             span, cut, jumped, drift = key
-            spans, on_first = spans_of[span]
-            if cut == "guard":  # from the first sample of each interval the guard was on in
-                spans = spans_before_detections(spans, np.flatnonzero(guard_on[:, i]) * cfg.interval_steps, guard_before)
-            elif cut:
-                spans = spans_before_detections(spans, detected, before)
-            spans = spans_after_jumps(spans, jumps, jump_before) if jumped else spans
-            anchor_rec = a if on_first else pair_records(a, b, n, by_innovations[i])
-            referee = dead_reckoning_referee(anchor_rec, gyro[i], spans, n, dt_s)
+            if key[:3] not in reckoned:
+                spans, on_first = spans_of[span]
+                if cut == "guard":  # from the first sample of each interval the guard was on in
+                    spans = spans_before_detections(spans, np.flatnonzero(guard_on[:, i]) * cfg.interval_steps, guard_before)
+                elif cut:
+                    spans = spans_before_detections(spans, detected, before)
+                spans = spans_after_jumps(spans, jumps, jump_before) if jumped else spans
+                anchor_rec = a if on_first else innovations_rec
+                reckoned[key[:3]] = (spans, anchor_rec, dead_reckoning_referee(anchor_rec, gyro[i], spans, n, dt_s))
+            spans, anchor_rec, referee = reckoned[key[:3]]
             if drift:
                 referee = drift_latched(referee, anchor_rec, spans, mag_rows[i], b_ref_rows[i], floor_nT, drift_initial, DRIFT_GROWTH)
             referees[key].append(referee)
